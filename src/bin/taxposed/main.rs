@@ -1,0 +1,38 @@
+//! `taxposed info | gen | train | eval`: thin; each subcommand lives in its own file.
+
+mod info;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// TAX-PoseD tools: inspect episodes, generate sim episodes, train and evaluate.
+#[derive(Parser, Debug)]
+#[command(name = "taxposed", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Print a summary of episode files (MCAP, PLY pairs are not supported here, NPZ).
+    Info(info::InfoArgs),
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("taxposed: error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<ExitCode> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info(args) => info::run(args),
+    }
+}

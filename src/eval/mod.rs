@@ -1,0 +1,1 @@
+//! Evaluation (train/eval issue): metrics and the comparison table.

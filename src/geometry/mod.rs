@@ -1,0 +1,4 @@
+//! Geometry in f64 on nalgebra: pose errors, and (added by the model and sim work) weighted
+//! Procrustes, farthest-point sampling, occlusion.
+
+pub mod pose_error;

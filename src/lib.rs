@@ -1,0 +1,13 @@
+//! taxposed: TAX-PoseD (distributional cross-pose estimation) and a Rerun debugger for it.
+//!
+//! Units: metres, radians internally (degrees only in reports), right-handed, z up.
+//! Transforms are named `target_from_source` (e.g. `world_from_mug`).
+
+pub mod episode;
+pub mod eval;
+pub mod geometry;
+pub mod infer;
+pub mod model;
+pub mod sim;
+pub mod train;
+pub mod viz;

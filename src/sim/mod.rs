@@ -1,0 +1,1 @@
+//! The sim (sim issue): procedural mugs and racks, scenes, demos, clouds, the success oracle.

@@ -1,0 +1,1 @@
+//! Training (train/eval issue): data pipeline, loop, checkpoints.

@@ -1,0 +1,1 @@
+//! The Rerun recording (viz issue): entity paths, colour maps, blueprint, logging.
