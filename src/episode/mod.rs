@@ -158,4 +158,7 @@ pub struct Episode {
     pub meshes: Meshes,
     /// Non-finite points dropped while reading (all clouds together).
     pub dropped_points: usize,
+    /// Non-fatal problems met while reading (e.g. a truncated file read from its complete
+    /// messages), one line each, naming the file.
+    pub warnings: Vec<String>,
 }
