@@ -1,1 +1,26 @@
-//! The Rerun recording (viz issue): entity paths, colour maps, blueprint, logging.
+//! The Rerun recording of one run of `viz`: entity paths, colour maps, the blueprint, logging an
+//! [`Episode`](crate::episode::Episode) with its [`Prediction`](crate::infer::Prediction), and
+//! the JSON report.
+//!
+//! ```text
+//! Episode + Prediction + oracle verdicts ─► EpisodeAnalysis ─► log_episode (recording)
+//!                                                          └─► EpisodeReport (JSON)
+//! ```
+
+pub mod analysis;
+pub mod blueprint;
+pub mod colormap;
+pub mod entity_paths;
+pub mod log;
+pub mod output;
+pub mod readback;
+pub mod report;
+pub mod summary;
+
+#[cfg(test)]
+mod tests;
+
+pub use analysis::{EpisodeAnalysis, SampleAnalysis, Verdict};
+pub use blueprint::LayoutSpec;
+pub use log::{log_episode, LogError};
+pub use output::{Output, OutputError, Recording};

@@ -1,0 +1,230 @@
+//! Command-line arguments of `viz` (parsing only), and their resolution into a [`Config`].
+//! The output flags follow Rerun's own examples (`rerun::clap::RerunArgs`): `--save PATH`,
+//! `--connect [URL]`, `--stdout`/`-o`, `--spawn` (the default when none is given).
+
+use anyhow::{bail, Result};
+use clap::Parser;
+use std::path::PathBuf;
+use taxposed::viz::output::DEFAULT_CONNECT_URL;
+use taxposed::viz::Output;
+
+/// Run the TAX-PoseD model on episodes and write a Rerun recording of what it believes:
+/// the prior p(z|X), latent samples, distance features and predicted placements, with why
+/// each placement failed.
+#[derive(Debug, Parser)]
+#[command(name = "viz", version, about, long_about = None)]
+#[command(after_help = "Examples:\n  viz recordings/2racks.mcap --save out.rrd\n  \
+viz recordings/*.mcap --save all.rrd --report report.json\n  \
+viz --action mug.ply --anchor rack.ply --save out.rrd\n  \
+viz episode.mcap --stdout | rerun -\n  \
+viz episode.mcap --connect            # a viewer already running (`rerun`)")]
+pub struct Args {
+    /// Episode files: .mcap (contracts §1) or TAX-Pose/NDF .npz demos.
+    #[arg(value_name = "EPISODE")]
+    pub episodes: Vec<PathBuf>,
+
+    /// Action object cloud as a PLY file (needs --anchor).
+    #[arg(long, value_name = "A.ply", requires = "anchor")]
+    pub action: Option<PathBuf>,
+
+    /// Anchor cloud as a PLY file (needs --action).
+    #[arg(long, value_name = "B.ply", requires = "action")]
+    pub anchor: Option<PathBuf>,
+
+    /// Write the recording to this .rrd file (atomically: temporary file, then rename).
+    #[arg(long, value_name = "PATH", group = "sink")]
+    pub save: Option<PathBuf>,
+
+    /// Stream to a running Rerun viewer at URL.
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = DEFAULT_CONNECT_URL, group = "sink")]
+    pub connect: Option<String>,
+
+    /// Write the recording to stdout, e.g. `viz ep.mcap --stdout | rerun -`.
+    #[arg(long, short = 'o', group = "sink")]
+    pub stdout: bool,
+
+    /// Spawn a Rerun viewer (`rerun` on PATH) and stream to it; the default without
+    /// --save/--connect/--stdout.
+    #[arg(long, group = "sink")]
+    pub spawn: bool,
+
+    /// Number of latent samples K per episode.
+    #[arg(long, value_name = "K", default_value_t = 16)]
+    pub samples: usize,
+
+    /// Seed of the latent draws (every episode uses it, so an episode gives the same result
+    /// alone or in a batch).
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    pub seed: u64,
+
+    /// Model weights (`.bpk` with its config JSON beside it); default: the shipped weights in
+    /// assets/.
+    #[arg(long, value_name = "PATH")]
+    pub weights: Option<PathBuf>,
+
+    /// Also write the JSON report (contracts §2) to this file.
+    #[arg(long, value_name = "out.json")]
+    pub report: Option<PathBuf>,
+
+    /// Observation X: the last message on each cloud topic at or before this log time
+    /// (seconds); default: the first message.
+    #[arg(long, value_name = "SECONDS")]
+    pub at: Option<f64>,
+
+    /// Action cloud topic in .mcap episodes.
+    #[arg(long, value_name = "TOPIC", default_value = "/action/points")]
+    pub action_topic: String,
+
+    /// Anchor cloud topic in .mcap episodes.
+    #[arg(long, value_name = "TOPIC", default_value = "/anchor/points")]
+    pub anchor_topic: String,
+}
+
+/// One input of the run.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Input {
+    /// An .mcap or .npz episode.
+    Episode(PathBuf),
+    /// A pair of PLY clouds.
+    PlyPair {
+        /// Action cloud.
+        action: PathBuf,
+        /// Anchor cloud.
+        anchor: PathBuf,
+    },
+}
+
+impl Input {
+    /// How the input is named in messages and the report.
+    pub fn describe(&self) -> String {
+        match self {
+            Input::Episode(p) => p.display().to_string(),
+            Input::PlyPair { action, anchor } => format!("{} + {}", action.display(), anchor.display()),
+        }
+    }
+}
+
+/// Where the weights come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Weights {
+    /// `--weights PATH`.
+    Given(PathBuf),
+    /// The shipped default.
+    Default,
+}
+
+/// The resolved run configuration.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// Inputs in order.
+    pub inputs: Vec<Input>,
+    /// Where the recording goes.
+    pub output: Output,
+    /// K.
+    pub samples: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Weights.
+    pub weights: Weights,
+    /// Report path.
+    pub report: Option<PathBuf>,
+    /// Episode reading options.
+    pub read: ReadConfig,
+}
+
+/// How episode files are read (`--at`, `--action-topic`, `--anchor-topic`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReadConfig {
+    /// `--at SECONDS`.
+    pub at_s: Option<f64>,
+    /// Action cloud topic.
+    pub action_topic: String,
+    /// Anchor cloud topic.
+    pub anchor_topic: String,
+}
+
+impl Args {
+    /// Check and resolve.
+    pub fn resolve(self) -> Result<Config> {
+        let mut inputs: Vec<Input> = self.episodes.into_iter().map(Input::Episode).collect();
+        if let (Some(action), Some(anchor)) = (self.action, self.anchor) {
+            inputs.push(Input::PlyPair { action, anchor });
+        }
+        if inputs.is_empty() {
+            bail!("no input: give episode files (.mcap, .npz) or --action A.ply --anchor B.ply");
+        }
+        if self.samples == 0 {
+            bail!("--samples must be at least 1");
+        }
+        if let Some(at) = self.at {
+            if !at.is_finite() || at < 0.0 {
+                bail!("--at must be a non-negative number of seconds, got {at}");
+            }
+        }
+        if let Some(save) = &self.save {
+            if save.as_os_str().is_empty() || save.is_dir() {
+                bail!("--save {}: not a file path", save.display());
+            }
+        }
+        let output = if let Some(p) = self.save {
+            Output::Save(p)
+        } else if let Some(url) = self.connect {
+            Output::Connect(url)
+        } else if self.stdout {
+            Output::Stdout
+        } else {
+            Output::Spawn
+        };
+        Ok(Config {
+            inputs,
+            output,
+            samples: self.samples,
+            seed: self.seed,
+            weights: self.weights.map(Weights::Given).unwrap_or(Weights::Default),
+            report: self.report,
+            read: ReadConfig {
+                at_s: self.at,
+                action_topic: self.action_topic,
+                anchor_topic: self.anchor_topic,
+            },
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(a: &[&str]) -> Result<Config> {
+        Args::try_parse_from(std::iter::once("viz").chain(a.iter().copied()))?.resolve()
+    }
+
+    #[test]
+    fn outputs() {
+        assert_eq!(parse(&["e.mcap", "--save", "o.rrd"]).unwrap().output, Output::Save("o.rrd".into()));
+        assert_eq!(
+            parse(&["e.mcap", "--connect"]).unwrap().output,
+            Output::Connect(DEFAULT_CONNECT_URL.into())
+        );
+        assert_eq!(
+            parse(&["e.mcap", "--connect", "rerun+http://h:1/proxy"]).unwrap().output,
+            Output::Connect("rerun+http://h:1/proxy".into())
+        );
+        assert_eq!(parse(&["e.mcap", "-o"]).unwrap().output, Output::Stdout);
+        assert_eq!(parse(&["e.mcap"]).unwrap().output, Output::Spawn);
+        assert!(parse(&["e.mcap", "--save", "a.rrd", "--stdout"]).is_err());
+    }
+
+    #[test]
+    fn inputs_and_checks() {
+        let c = parse(&["--action", "a.ply", "--anchor", "b.ply", "--save", "o.rrd"]).unwrap();
+        assert_eq!(c.inputs, vec![Input::PlyPair { action: "a.ply".into(), anchor: "b.ply".into() }]);
+        assert!(parse(&["--action", "a.ply", "--save", "o.rrd"]).is_err());
+        assert!(parse(&["--save", "o.rrd"]).is_err());
+        assert!(parse(&["e.mcap", "--samples", "0"]).is_err());
+        assert!(parse(&["e.mcap", "--at", "-1"]).is_err());
+        let c = parse(&["e.mcap", "--at", "2.5", "--samples", "4", "--seed", "9"]).unwrap();
+        assert_eq!((c.read.at_s, c.samples, c.seed), (Some(2.5), 4, 9));
+        assert_eq!(c.read.action_topic, "/action/points");
+    }
+}

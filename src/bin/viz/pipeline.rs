@@ -1,0 +1,184 @@
+//! The run over several episodes: a loader thread reads files, the calling thread runs the model
+//! and the oracle, a logger thread writes the recording; bounded channels let the three overlap.
+//! Episodes are logged in input order (the `episode` timeline), so the recording does not depend
+//! on thread timing. A bad input is reported on stderr, recorded in the report's `errors`, and
+//! skipped.
+
+use crate::args::Input;
+use anyhow::Result;
+use crossbeam::channel::bounded;
+use std::time::Instant;
+use taxposed::episode::Episode;
+use taxposed::infer::Prediction;
+use taxposed::viz::report::{EpisodeReport, InputError, Timing};
+use taxposed::viz::{log_episode, EpisodeAnalysis, LayoutSpec, Recording, Verdict};
+
+/// What the model stage produces for one episode.
+pub struct Predicted {
+    /// The model's belief.
+    pub prediction: Prediction,
+    /// The oracle's verdict per sample (`None` where it could not judge).
+    pub verdicts: Vec<Option<Verdict>>,
+    /// Oracle wall time, ms.
+    pub oracle_ms: f64,
+}
+
+/// The stages, supplied by the caller (the real readers and model, or fakes in tests).
+pub trait Stages: Sync {
+    /// Read one input.
+    fn load(&self, input: &Input) -> Result<Episode>;
+    /// Predict and judge one episode (runs on the calling thread).
+    fn predict(&self, episode: &Episode) -> Result<Predicted>;
+}
+
+/// The outcome of a run.
+pub struct RunResult {
+    /// Report entries of the episodes that were logged, in input order.
+    pub episodes: Vec<EpisodeReport>,
+    /// Inputs that failed.
+    pub errors: Vec<InputError>,
+    /// Stage times summed over episodes.
+    pub timing: Timing,
+    /// Some episode had a demo.
+    pub has_demo: bool,
+}
+
+struct Loaded {
+    index: usize,
+    input: Input,
+    episode: Result<Episode>,
+    load_ms: f64,
+}
+
+struct ToLog {
+    index: usize,
+    episode: Episode,
+    predicted: Predicted,
+    load_ms: f64,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn report_error(errors: &mut Vec<InputError>, input: &Input, e: &anyhow::Error) {
+    let line = format!("{e:#}");
+    eprintln!("viz: skipped {}: {line}", input.describe());
+    errors.push(InputError {
+        source: input.describe(),
+        error: line,
+    });
+}
+
+/// Run every input through the stages into `recording` (K = `samples`).
+pub fn run(stages: &dyn Stages, inputs: &[Input], recording: &Recording, samples: usize) -> Result<RunResult> {
+    let (load_tx, load_rx) = bounded::<Loaded>(2);
+    let (log_tx, log_rx) = bounded::<ToLog>(2);
+    let stream = recording.stream();
+
+    std::thread::scope(|scope| {
+        // Loader.
+        scope.spawn(move || {
+            for (index, input) in inputs.iter().enumerate() {
+                let t = Instant::now();
+                let episode = stages.load(input);
+                let loaded = Loaded {
+                    index,
+                    input: input.clone(),
+                    episode,
+                    load_ms: ms(t),
+                };
+                if load_tx.send(loaded).is_err() {
+                    break;
+                }
+            }
+        });
+
+        // Logger: logs in arrival order, which is input order (one loader, one model stage).
+        let logger = scope.spawn(move || -> Result<(Vec<EpisodeReport>, Timing, bool, Vec<InputError>)> {
+            let mut reports = Vec::new();
+            let mut timing = Timing::default();
+            let mut has_demo = false;
+            let mut errors = Vec::new();
+            let mut logged = 0usize;
+            for item in log_rx {
+                let t = Instant::now();
+                let analysis = EpisodeAnalysis::new(&item.episode, &item.predicted.prediction, &item.predicted.verdicts);
+                if let Err(e) = log_episode(stream, logged, &item.episode, &item.predicted.prediction, &analysis) {
+                    let e = anyhow::Error::from(e).context(format!("episode {}", item.index));
+                    report_error(&mut errors, &Input::Episode(item.episode.source.clone()), &e);
+                    continue;
+                }
+                logged += 1;
+                has_demo |= item.predicted.prediction.posterior.is_some();
+                let pt = item.predicted.prediction.timing;
+                let mut et = Timing {
+                    model_load: 0.0,
+                    load: item.load_ms,
+                    prepare: pt.prepare_ms,
+                    prior: pt.prior_ms,
+                    decode: pt.decode_ms,
+                    oracle: item.predicted.oracle_ms,
+                    log: ms(t),
+                    total: 0.0,
+                };
+                et.total = et.load + et.prepare + et.prior + et.decode + et.oracle + et.log;
+                timing.add(&et);
+                reports.push(EpisodeReport::new(&item.episode, &item.predicted.prediction, &analysis, et));
+            }
+            Ok((reports, timing, has_demo, errors))
+        });
+
+        // Model stage, on this thread.
+        let mut errors = Vec::new();
+        for loaded in load_rx {
+            let episode = match loaded.episode {
+                Ok(e) => e,
+                Err(e) => {
+                    report_error(&mut errors, &loaded.input, &e);
+                    continue;
+                }
+            };
+            for w in &episode.warnings {
+                eprintln!("viz: warning: {w}");
+            }
+            match stages.predict(&episode) {
+                Ok(predicted) if predicted.prediction.samples.len() == samples => {
+                    let item = ToLog {
+                        index: loaded.index,
+                        episode,
+                        predicted,
+                        load_ms: loaded.load_ms,
+                    };
+                    if log_tx.send(item).is_err() {
+                        break;
+                    }
+                }
+                Ok(predicted) => {
+                    let e = anyhow::anyhow!(
+                        "the model returned {} samples, asked for {samples}",
+                        predicted.prediction.samples.len()
+                    );
+                    report_error(&mut errors, &loaded.input, &e);
+                }
+                Err(e) => report_error(&mut errors, &loaded.input, &e),
+            }
+        }
+        drop(log_tx);
+        let (episodes, timing, has_demo, log_errors) = logger
+            .join()
+            .map_err(|_| anyhow::anyhow!("the logger thread panicked"))??;
+        errors.extend(log_errors);
+        Ok(RunResult {
+            episodes,
+            errors,
+            timing,
+            has_demo,
+        })
+    })
+}
+
+/// The layout for a run with K samples.
+pub fn layout(samples: usize, has_demo: bool) -> LayoutSpec {
+    LayoutSpec { samples, has_demo }
+}

@@ -1,0 +1,160 @@
+//! What the recording and the report say about one episode, computed once: the nearest target
+//! and pose error of each sample, the prior's mass per target, coverage, entropies.
+//!
+//! Prior mass per target: each of the model's anchor points is assigned to the target whose
+//! placed action centroid (target transform applied to the centroid of X_A) is nearest, and
+//! p(z_B|X) is summed per target. Points are in the world frame, metres.
+
+use crate::episode::Episode;
+use crate::geometry::pose_error::{closest, PoseError};
+use crate::infer::Prediction;
+use nalgebra::Point3;
+
+/// The physics oracle's judgement of one placement, as the recording and report show it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Verdict {
+    /// The placement holds.
+    pub success: bool,
+    /// Why it failed: `collision`, `fell`, `missed_peg` or `wrong_orientation`; `None` on success.
+    pub failure: Option<String>,
+    /// A human phrase, e.g. `collision: 7.2 mm into rack1`; `success` on success.
+    pub reason: String,
+}
+
+/// One sample as judged against the ground truth.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampleAnalysis {
+    /// Index of the nearest target in `Episode::targets` and the pose error to it; `None`
+    /// without targets.
+    pub closest: Option<(usize, PoseError)>,
+    /// The oracle's verdict, where the episode has meshes for it.
+    pub verdict: Option<Verdict>,
+}
+
+/// Everything derived about one episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeAnalysis {
+    /// Per sample, in draw order.
+    pub samples: Vec<SampleAnalysis>,
+    /// p(z_B|X) mass per target, in `Episode::targets` order; empty without targets or prior.
+    pub target_mass: Vec<f64>,
+    /// Samples whose nearest target is each target, in target order.
+    pub samples_per_target: Vec<usize>,
+    /// Shannon entropy of p(z_A|X), nats (`None` without a prior).
+    pub action_entropy: Option<f64>,
+    /// Shannon entropy of p(z_B|X), nats.
+    pub anchor_entropy: Option<f64>,
+}
+
+impl EpisodeAnalysis {
+    /// Analyse `prediction` for `episode`; `verdicts[k]` is sample k's oracle verdict (the slice
+    /// may be shorter than K, or empty, where no oracle ran).
+    pub fn new(episode: &Episode, prediction: &Prediction, verdicts: &[Option<Verdict>]) -> Self {
+        let samples: Vec<SampleAnalysis> = prediction
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(k, s)| SampleAnalysis {
+                closest: closest(
+                    &s.transform,
+                    episode.targets.iter().map(|t| &t.transform).zip(0..),
+                ),
+                verdict: verdicts.get(k).cloned().flatten(),
+            })
+            .collect();
+        let mut samples_per_target = vec![0usize; episode.targets.len()];
+        for s in &samples {
+            if let Some((i, _)) = s.closest {
+                samples_per_target[i] += 1;
+            }
+        }
+        Self {
+            target_mass: target_mass(episode, prediction),
+            samples,
+            samples_per_target,
+            action_entropy: entropy(&prediction.prior_action),
+            anchor_entropy: entropy(&prediction.prior_anchor),
+        }
+    }
+
+    /// Number of targets with at least one sample nearest them.
+    pub fn targets_hit(&self) -> usize {
+        self.samples_per_target.iter().filter(|&&n| n > 0).count()
+    }
+
+    /// Index of the nearest target of each anchor point, or `None` without targets.
+    pub fn anchor_assignment(
+        episode: &Episode,
+        anchor_points_m: &[Point3<f32>],
+    ) -> Option<Vec<usize>> {
+        let centre = episode.observation.action.centroid_m()?;
+        if episode.targets.is_empty() {
+            return None;
+        }
+        let placed: Vec<Point3<f64>> = episode
+            .targets
+            .iter()
+            .map(|t| t.transform * centre)
+            .collect();
+        Some(
+            anchor_points_m
+                .iter()
+                .map(|p| {
+                    let p = p.cast::<f64>();
+                    placed
+                        .iter()
+                        .enumerate()
+                        .min_by(|a, b| {
+                            nalgebra::distance_squared(a.1, &p)
+                                .total_cmp(&nalgebra::distance_squared(b.1, &p))
+                        })
+                        .map(|(i, _)| i)
+                        .unwrap_or(0)
+                })
+                .collect(),
+        )
+    }
+}
+
+fn target_mass(episode: &Episode, prediction: &Prediction) -> Vec<f64> {
+    if prediction.prior_anchor.len() != prediction.anchor_points_m.len()
+        || prediction.prior_anchor.is_empty()
+    {
+        return Vec::new();
+    }
+    let Some(assign) = EpisodeAnalysis::anchor_assignment(episode, &prediction.anchor_points_m)
+    else {
+        return Vec::new();
+    };
+    let mut mass = vec![0.0f64; episode.targets.len()];
+    for (&i, &p) in assign.iter().zip(&prediction.prior_anchor) {
+        mass[i] += p as f64;
+    }
+    mass
+}
+
+/// −Σ p ln p in nats; `None` for an empty distribution.
+pub fn entropy(p: &[f32]) -> Option<f64> {
+    if p.is_empty() {
+        return None;
+    }
+    Some(
+        -p.iter()
+            .filter(|&&v| v > 0.0)
+            .map(|&v| v as f64 * (v as f64).ln())
+            .sum::<f64>(),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn entropy_of_uniform_is_ln_n() {
+        let p = vec![0.25f32; 4];
+        assert!((entropy(&p).unwrap() - 4f64.ln()).abs() < 1e-6);
+        assert_eq!(entropy(&[1.0, 0.0]).unwrap(), 0.0);
+        assert!(entropy(&[]).is_none());
+    }
+}

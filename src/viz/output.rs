@@ -1,0 +1,232 @@
+//! Where the recording goes, and writing it atomically: `--save` writes to a temporary file in
+//! the target's directory and renames it over the target only after the stream is finalised
+//! (footer written), so a crash or an error never leaves a half-written file at the target path.
+
+use super::blueprint::{blueprint, LayoutSpec};
+use super::log::{log_static, LogError};
+use rerun::blueprint::BlueprintActivation;
+use rerun::log::ChunkBatcherConfig;
+use rerun::{RecordingStream, RecordingStreamBuilder};
+use std::path::PathBuf;
+
+/// The application id of every `viz` recording (the viewer keys blueprints on it).
+pub const APPLICATION_ID: &str = "taxposed_viz";
+/// Where `--connect` goes without a URL (Rerun's default viewer address).
+pub const DEFAULT_CONNECT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+/// The sink of the recording.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Output {
+    /// An .rrd file, written atomically.
+    Save(PathBuf),
+    /// A running viewer at this gRPC URL.
+    Connect(String),
+    /// Stdout, for `viz … --stdout | rerun -`.
+    Stdout,
+    /// Spawn a viewer (`rerun` on PATH) and stream to it.
+    Spawn,
+}
+
+/// Errors opening or finishing the recording.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// The temporary file next to the target could not be created.
+    #[error("cannot create a temporary file in {dir}: {source}")]
+    Temp {
+        /// The directory.
+        dir: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The recording stream could not be opened.
+    #[error("cannot open the recording ({what}): {source}")]
+    Open {
+        /// Which sink.
+        what: String,
+        /// Why.
+        source: rerun::RecordingStreamError,
+    },
+    /// The finished file could not be moved to the target.
+    #[error("cannot move the recording to {path}: {source}")]
+    Persist {
+        /// The target.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Logging failed.
+    #[error(transparent)]
+    Log(#[from] LogError),
+}
+
+/// An open recording; [`Recording::finish`] finalises it (and renames the file for `Save`).
+/// Dropped without `finish`, a `Save` recording removes its temporary file and the target is
+/// left as it was.
+pub struct Recording {
+    stream: Option<RecordingStream>,
+    temp: Option<(tempfile::TempPath, PathBuf)>,
+    in_memory: bool,
+}
+
+/// The batcher settings: flush by size only (no time-based flushes), so chunking does not depend
+/// on timing.
+fn batcher() -> ChunkBatcherConfig {
+    ChunkBatcherConfig {
+        flush_tick: std::time::Duration::from_secs(3600),
+        flush_num_bytes: 4 << 20,
+        ..ChunkBatcherConfig::DEFAULT
+    }
+}
+
+fn builder(recording_name: &str) -> RecordingStreamBuilder {
+    RecordingStreamBuilder::new(APPLICATION_ID)
+        .recording_name(recording_name)
+        // No wall clock in the file: the start time is fixed, log_time is off (below).
+        .recording_started(rerun::components::Timestamp::from(0i64))
+        .batcher_config(batcher())
+        .enabled(true)
+}
+
+impl Recording {
+    /// Open a recording named `recording_name` on `output`, with the static scene setup logged.
+    pub fn open(output: &Output, recording_name: &str) -> Result<Self, OutputError> {
+        let open_err = |what: &str| {
+            let what = what.to_owned();
+            move |source| OutputError::Open { what, source }
+        };
+        let (stream, temp) = match output {
+            Output::Save(target) => {
+                let dir = match target.parent() {
+                    Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+                    _ => PathBuf::from("."),
+                };
+                let name = target
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                let temp = tempfile::Builder::new()
+                    .prefix(&format!(".{name}."))
+                    .suffix(".tmp")
+                    .tempfile_in(&dir)
+                    .map_err(|source| OutputError::Temp {
+                        dir: dir.clone(),
+                        source,
+                    })?
+                    .into_temp_path();
+                let stream = builder(recording_name)
+                    .save(temp.to_path_buf())
+                    .map_err(open_err(&format!("save {}", target.display())))?;
+                (stream, Some((temp, target.clone())))
+            }
+            Output::Connect(url) => (
+                builder(recording_name)
+                    .connect_grpc_opts(url.clone())
+                    .map_err(open_err(&format!("connect {url}")))?,
+                None,
+            ),
+            Output::Stdout => (
+                builder(recording_name)
+                    .stdout()
+                    .map_err(open_err("stdout"))?,
+                None,
+            ),
+            Output::Spawn => (
+                builder(recording_name)
+                    .spawn()
+                    .map_err(open_err("spawn a viewer"))?,
+                None,
+            ),
+        };
+        stream.set_log_time_enabled(false);
+        log_static(&stream)?;
+        Ok(Self {
+            stream: Some(stream),
+            temp,
+            in_memory: false,
+        })
+    }
+
+    /// An in-memory recording (tests); returns the storage to read back.
+    pub fn memory(
+        recording_name: &str,
+    ) -> Result<(Self, rerun::sink::MemorySinkStorage), OutputError> {
+        let (stream, storage) =
+            builder(recording_name)
+                .memory()
+                .map_err(|source| OutputError::Open {
+                    what: "memory".into(),
+                    source,
+                })?;
+        stream.set_log_time_enabled(false);
+        log_static(&stream)?;
+        Ok((
+            Self {
+                stream: Some(stream),
+                temp: None,
+                in_memory: true,
+            },
+            storage,
+        ))
+    }
+
+    /// The stream to log into.
+    pub fn stream(&self) -> &RecordingStream {
+        // Only `finish` takes the stream, and it consumes `self`.
+        self.stream
+            .as_ref()
+            .expect("recording stream present until finish")
+    }
+
+    /// Embed the layout (active and default).
+    pub fn send_blueprint(&self, spec: &LayoutSpec) -> Result<(), OutputError> {
+        blueprint(spec)
+            .send(
+                self.stream(),
+                BlueprintActivation {
+                    make_active: true,
+                    make_default: true,
+                },
+            )
+            .map_err(|e| OutputError::Log(LogError::Stream(e)))
+    }
+
+    /// Finalise: flush, write the footer, and for `Save` rename the file over the target.
+    /// Returns the target path for `Save`.
+    pub fn finish(mut self) -> Result<Option<PathBuf>, OutputError> {
+        if let Some(stream) = self.stream.take() {
+            stream.flush_blocking().ok();
+            if !self.in_memory {
+                // Swapping the sink out finalises the file sink (footer) and joins its thread.
+                stream.disconnect();
+            }
+            drop(stream);
+        }
+        match self.temp.take() {
+            Some((temp, target)) => {
+                // tempfile creates 0600; a recording is an ordinary file (0644).
+                #[cfg(unix)]
+                {
+                    use std::os::unix::fs::PermissionsExt as _;
+                    std::fs::set_permissions(&temp, std::fs::Permissions::from_mode(0o644)).ok();
+                }
+                temp.persist(&target).map_err(|e| OutputError::Persist {
+                    path: target.clone(),
+                    source: e.error,
+                })?;
+                Ok(Some(target))
+            }
+            None => Ok(None),
+        }
+    }
+}
+
+impl Drop for Recording {
+    fn drop(&mut self) {
+        // Unfinished: close the stream first, then the TempPath removes the temporary file.
+        if let Some(stream) = self.stream.take() {
+            if !self.in_memory {
+                stream.disconnect();
+            }
+        }
+    }
+}

@@ -1,0 +1,119 @@
+//! The text a person reads first: one line per sample ("sample 3: fell, 4.1 cm and 12° from
+//! rack1/peg0") and a markdown summary of the episode (prior mass per target, coverage,
+//! colour scales).
+
+use super::analysis::{EpisodeAnalysis, SampleAnalysis};
+use super::colormap::LogScale;
+use super::log::PRIOR_DECADES;
+use crate::episode::Episode;
+use crate::infer::Prediction;
+use std::fmt::Write as _;
+
+/// One line about sample `k`: outcome, error to and name of the nearest target.
+pub fn sample_line(k: usize, episode: &Episode, sa: &SampleAnalysis) -> String {
+    let outcome = match &sa.verdict {
+        Some(v) if v.success => "success".to_owned(),
+        Some(v) => v.reason.clone(),
+        None => "not judged (no meshes for the oracle)".to_owned(),
+    };
+    match sa.closest {
+        Some((i, e)) => format!(
+            "sample {k}: {outcome}, {:.1} cm and {:.0}° from {}",
+            e.translation_m * 100.0,
+            e.rotation_deg,
+            episode.targets[i].name
+        ),
+        None => format!("sample {k}: {outcome}; no ground-truth targets"),
+    }
+}
+
+fn slash_list(v: &[f64]) -> String {
+    v.iter()
+        .map(|m| format!("{m:.2}"))
+        .collect::<Vec<_>>()
+        .join(" / ")
+}
+
+/// The markdown summary shown in the metrics panel.
+pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAnalysis) -> String {
+    let mut s = String::new();
+    let k = prediction.samples.len();
+    let _ = writeln!(
+        s,
+        "## {} ({}, {} samples)\n\nsource `{}`\n",
+        episode.name,
+        episode.kind.as_str(),
+        k,
+        episode.source.display()
+    );
+    let n = episode.targets.len();
+    if n > 0 {
+        let names: Vec<&str> = episode.targets.iter().map(|t| t.name.as_str()).collect();
+        if !analysis.target_mass.is_empty() {
+            let _ = writeln!(
+                s,
+                "**prior mass {} over {n} targets** ({})\n",
+                slash_list(&analysis.target_mass),
+                names.join(", ")
+            );
+        }
+        let counts: Vec<String> = analysis
+            .samples_per_target
+            .iter()
+            .map(|c| c.to_string())
+            .collect();
+        let _ = writeln!(
+            s,
+            "samples per target {}; coverage {}/{n} targets hit\n",
+            counts.join(" / "),
+            analysis.targets_hit()
+        );
+        let _ = writeln!(
+            s,
+            "bars in the charts, left to right: {}\n",
+            names.join(", ")
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "the episode has no ground-truth targets: errors and coverage are not known\n"
+        );
+    }
+    let judged: Vec<_> = analysis
+        .samples
+        .iter()
+        .filter_map(|a| a.verdict.as_ref())
+        .collect();
+    if !judged.is_empty() {
+        let ok = judged.iter().filter(|v| v.success).count();
+        let _ = writeln!(s, "**{ok} of {} placements succeed**\n", judged.len());
+    }
+    for (i, sa) in analysis.samples.iter().enumerate() {
+        let _ = writeln!(s, "- {}", sample_line(i, episode, sa));
+    }
+    let _ = writeln!(s, "\n### colour scales\n");
+    if !prediction.prior_anchor.is_empty() {
+        let scale = LogScale::fit(&prediction.prior_anchor, PRIOR_DECADES);
+        let _ = writeln!(
+            s,
+            "- prior p(z|X): viridis on a log scale, yellow = max {:.2e}, dark purple ≤ {:.1e} ({PRIOR_DECADES} decades); the bar beside the scene is the legend",
+            scale.max,
+            scale.value_at(0.0)
+        );
+        if let (Some(ha), Some(hb)) = (analysis.action_entropy, analysis.anchor_entropy) {
+            let _ = writeln!(
+                s,
+                "- entropy of p(z|X): action {ha:.2} nats (uniform {:.2}), anchor {hb:.2} nats (uniform {:.2})",
+                (prediction.action_points_m.len().max(1) as f64).ln(),
+                (prediction.anchor_points_m.len().max(1) as f64).ln()
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "- distance features ‖p − p_A‖, ‖p − p_B‖: turbo, red at the latent point, blue at the farthest point\n\
+         - Procrustes weights: viridis, log scale over 2 decades below the largest weight\n\
+         - placements: green success, red failure, grey not judged; in *all placements* each is coloured like the target it lands nearest"
+    );
+    s
+}
