@@ -1,0 +1,247 @@
+//! Training samples with the augmentations of method.md: a fresh scene, a demo Y (the mug
+//! hanging on one random peg), the observation X (the mug by a uniform random rotation and a
+//! translation of uniform length in [0, 0.5] m; the racks by a random yaw and an xy shift), and
+//! every peg's cross-pose.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::Rng;
+
+use super::augment::{
+    add_noise, ball_occlusion, downsample, plane_occlusion, random_direction, standard_normal,
+    BALL_RADIUS_M, FPS_PROBABILITY, NOISE_SIGMA_M, OCCLUSION_PROBABILITY, PLANE_STANDOFF_M,
+};
+use super::clouds::sample_surface;
+use super::scene::{Scene, MAX_RACKS};
+use super::surface_mesh::SurfaceMesh;
+use crate::episode::{Cloud, Observation, Target};
+
+/// Largest translation of the mug from Y to X, metres.
+pub const MAX_ACTION_OFFSET_M: f64 = 0.5;
+/// Largest xy shift of the racks from Y to X (each axis), metres.
+pub const MAX_ANCHOR_SHIFT_M: f64 = 0.3;
+/// Surface samples drawn per budgeted point before occlusion and downsampling.
+const OVERSAMPLE: usize = 2;
+
+/// What to generate.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SampleOptions {
+    /// Racks per scene; clamped to 1 ..= [`MAX_RACKS`].
+    pub racks: usize,
+    /// Points in each action cloud (X_A and Y_A); at least 1.
+    pub points_action: usize,
+    /// Points in each anchor cloud (all racks together); at least 1.
+    pub points_anchor: usize,
+    /// Occlusion (p = 0.8 per object), FPS-or-random downsampling and 1 mm noise when true;
+    /// no occlusion, farthest-point downsampling and no noise when false.
+    pub augment: bool,
+}
+
+impl Default for SampleOptions {
+    fn default() -> Self {
+        Self {
+            racks: 1,
+            points_action: 512,
+            points_anchor: 512,
+            augment: true,
+        }
+    }
+}
+
+/// One training example.
+///
+/// X and Y share points: `observation.action.points_m[i] = T0 · demo.action.points_m[i]` and
+/// `observation.anchor.points_m[i] = T1 · demo.anchor.points_m[i]`, where T0 moves the mug and T1
+/// the racks; `placed_from_observed = T1 · T0⁻¹`.
+#[derive(Clone, Debug)]
+pub struct TrainingSample {
+    /// Y: `[points_action, 3]` mug hanging on a peg and `[points_anchor, 3]` racks, world frame.
+    pub demo: Observation,
+    /// X: the same points moved (mug by T0, racks by T1), world frame.
+    pub observation: Observation,
+    /// Ground truth for this demo: maps X_A onto the demo placement in X's frame (T1 · T0⁻¹).
+    pub placed_from_observed: Isometry3<f64>,
+    /// Every peg of every rack (`rack{i}/peg{k}`), as cross-poses from X_A, in X's frame; the
+    /// demo's peg is among them.
+    pub targets: Vec<Target>,
+}
+
+/// A uniformly random rotation (normalised Gaussian quaternion).
+pub fn random_rotation(rng: &mut impl Rng) -> UnitQuaternion<f64> {
+    loop {
+        let q = nalgebra::Quaternion::new(
+            standard_normal(rng),
+            standard_normal(rng),
+            standard_normal(rng),
+            standard_normal(rng),
+        );
+        if q.norm() > 1e-9 {
+            return UnitQuaternion::from_quaternion(q);
+        }
+    }
+}
+
+/// The pose change of the mug from Y to X: a uniform rotation about `centre` and a translation
+/// of uniform length in [0, `max_offset_m`] in a uniform direction.
+pub fn random_action_motion(
+    rng: &mut impl Rng,
+    centre: &Point3<f64>,
+    max_offset_m: f64,
+) -> Isometry3<f64> {
+    let rotation = random_rotation(rng);
+    let offset = random_direction(rng) * rng.random_range(0.0..=max_offset_m);
+    Isometry3::from_parts(Translation3::from(centre.coords + offset), rotation)
+        * Isometry3::translation(-centre.x, -centre.y, -centre.z)
+}
+
+fn centroid(points: &[Point3<f64>]) -> Point3<f64> {
+    let n = points.len().max(1) as f64;
+    Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n)
+}
+
+fn to_cloud(points: &[Point3<f64>]) -> Cloud {
+    Cloud::from_points(points.iter().map(|p| p.cast::<f32>()).collect())
+}
+
+/// Draws one training sample (see [`TrainingSample`] for the frames). Out-of-range options are
+/// clamped (racks to 1 ..= 8, point counts to at least 1).
+pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSample {
+    let racks = opts.racks.clamp(1, MAX_RACKS);
+    let n_action = opts.points_action.max(1);
+    let n_anchor = opts.points_anchor.max(1);
+    // Layout with ≤ 8 racks succeeds within its growing area; a rare failure just redraws.
+    let scene = loop {
+        if let Ok(scene) = Scene::generate(rng, racks) {
+            break scene;
+        }
+    };
+    let hangs = scene.hangs();
+    let demo = &hangs[rng.random_range(0..hangs.len())];
+
+    let mut mug_points: Vec<Point3<f64>> =
+        sample_surface(&scene.mug.mesh, OVERSAMPLE * n_action, rng)
+            .into_iter()
+            .map(|s| demo.world_from_mug * s.point_m)
+            .collect();
+    let mut racks_mesh = SurfaceMesh::default();
+    for (_, m) in scene.rack_meshes() {
+        racks_mesh.append(&m);
+    }
+    let mut rack_points: Vec<Point3<f64>> = sample_surface(&racks_mesh, OVERSAMPLE * n_anchor, rng)
+        .into_iter()
+        .map(|s| s.point_m)
+        .collect();
+    let fps_probability = if opts.augment { FPS_PROBABILITY } else { 1.0 };
+    if opts.augment && rng.random_bool(OCCLUSION_PROBABILITY) {
+        mug_points = plane_occlusion(&mug_points, PLANE_STANDOFF_M, n_action, rng);
+    }
+    if opts.augment && rng.random_bool(OCCLUSION_PROBABILITY) {
+        let radius = rng.random_range(BALL_RADIUS_M.0..BALL_RADIUS_M.1);
+        rack_points = ball_occlusion(&rack_points, radius, n_anchor, rng);
+    }
+    let mut mug_points = downsample(&mug_points, n_action, fps_probability, rng);
+    let mut rack_points = downsample(&rack_points, n_anchor, fps_probability, rng);
+    if opts.augment {
+        add_noise(&mut mug_points, NOISE_SIGMA_M, rng);
+        add_noise(&mut rack_points, NOISE_SIGMA_M, rng);
+    }
+
+    // X from Y.
+    let world_from_mug_x_from_y =
+        random_action_motion(rng, &centroid(&mug_points), MAX_ACTION_OFFSET_M);
+    let rack_centre = centroid(&rack_points);
+    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+    let shift = Vector3::new(
+        rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M),
+        rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M),
+        0.0,
+    );
+    let anchor_x_from_y =
+        Isometry3::translation(rack_centre.x + shift.x, rack_centre.y + shift.y, 0.0)
+            * Isometry3::rotation(Vector3::z() * yaw)
+            * Isometry3::translation(-rack_centre.x, -rack_centre.y, 0.0);
+    let t0 = world_from_mug_x_from_y;
+    let t1 = anchor_x_from_y;
+    let observed_action: Vec<Point3<f64>> = mug_points.iter().map(|p| t0 * p).collect();
+    let observed_anchor: Vec<Point3<f64>> = rack_points.iter().map(|p| t1 * p).collect();
+    let world_from_mug_observed = t0 * demo.world_from_mug;
+    let targets = hangs
+        .iter()
+        .map(|h| Target {
+            name: h.name.clone(),
+            transform: t1 * h.world_from_mug * world_from_mug_observed.inverse(),
+        })
+        .collect();
+    TrainingSample {
+        demo: Observation {
+            action: to_cloud(&mug_points),
+            anchor: to_cloud(&rack_points),
+        },
+        observation: Observation {
+            action: to_cloud(&observed_action),
+            anchor: to_cloud(&observed_anchor),
+        },
+        placed_from_observed: t1 * t0.inverse(),
+        targets,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn ground_truth_maps_x_onto_the_demo_placement() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for racks in [1, 2, 3] {
+            let opts = SampleOptions {
+                racks,
+                points_action: 256,
+                points_anchor: 384,
+                augment: true,
+            };
+            let s = training_sample(&mut rng, &opts);
+            assert_eq!(s.observation.action.len(), 256);
+            assert_eq!(s.demo.anchor.len(), 384);
+            assert!(s.targets.len() >= racks);
+            // T · X_A equals the demo placement moved by T1 (= Y_A in X's rack frame): the
+            // anchor transform T1 is recovered from the anchor clouds' first points.
+            let t = s.placed_from_observed;
+            let placed: Vec<Point3<f64>> = s
+                .observation
+                .action
+                .points_m
+                .iter()
+                .map(|p| t * p.cast::<f64>())
+                .collect();
+            // T · X_A is Y_A moved by the racks' motion T1: distances to the anchor are kept.
+            for i in (0..256).step_by(37) {
+                for j in (0..384).step_by(41) {
+                    let x_b = s.observation.anchor.points_m[j].cast::<f64>();
+                    let y_a = s.demo.action.points_m[i].cast::<f64>();
+                    let y_b = s.demo.anchor.points_m[j].cast::<f64>();
+                    let d_x = (placed[i] - x_b).norm();
+                    let d_y = (y_a - y_b).norm();
+                    assert!((d_x - d_y).abs() < 1e-4, "{d_x} vs {d_y}");
+                }
+            }
+            // One target equals the ground truth.
+            assert!(s
+                .targets
+                .iter()
+                .any(
+                    |target| (target.transform.to_homogeneous() - t.to_homogeneous()).norm() < 1e-6
+                ));
+        }
+    }
+
+    #[test]
+    fn same_seed_same_sample() {
+        let opts = SampleOptions::default();
+        let a = training_sample(&mut ChaCha8Rng::seed_from_u64(3), &opts);
+        let b = training_sample(&mut ChaCha8Rng::seed_from_u64(3), &opts);
+        assert_eq!(a.observation, b.observation);
+        assert_eq!(a.placed_from_observed, b.placed_from_observed);
+    }
+}
