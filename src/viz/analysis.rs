@@ -17,7 +17,8 @@ pub struct Verdict {
     pub success: bool,
     /// Why it failed: `collision`, `fell`, `missed_peg` or `wrong_orientation`; `None` on success.
     pub failure: Option<String>,
-    /// A human phrase, e.g. `collision: 7.2 mm into rack1`; `success` on success.
+    /// A human phrase starting with the outcome, e.g. `collision: 7.2 mm into rack1` or
+    /// `success: hangs on rack0`.
     pub reason: String,
 }
 

@@ -244,8 +244,8 @@ pub const TABLE: &[(&str, &str)] = &[
         "ε_R per sample (along `sample`), degrees",
     ),
     (
-        METRIC_TRANSLATION_ERROR_M,
-        "ε_t per sample (along `sample`), metres",
+        METRIC_TRANSLATION_ERROR_CM,
+        "ε_t per sample (along `sample`), centimetres",
     ),
     (
         METRIC_SUCCESS,

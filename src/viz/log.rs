@@ -522,8 +522,8 @@ fn log_sample(
             &rerun::Scalars::single(e.rotation_deg),
         )?;
         rec.log(
-            paths::METRIC_TRANSLATION_ERROR_M,
-            &rerun::Scalars::single(e.translation_m),
+            paths::METRIC_TRANSLATION_ERROR_CM,
+            &rerun::Scalars::single(e.translation_m * 100.0),
         )?;
     }
     if let Some(v) = &sa.verdict {

@@ -81,8 +81,8 @@ fn batcher() -> ChunkBatcherConfig {
 fn builder(recording_name: &str) -> RecordingStreamBuilder {
     RecordingStreamBuilder::new(APPLICATION_ID)
         .recording_name(recording_name)
-        // No wall clock in the file: the start time is fixed, log_time is off (below).
-        .recording_started(rerun::components::Timestamp::from(0i64))
+        // No wall-clock timeline (log_time is turned off in `open`). The recording's start-time
+        // property stays the real one: it is not a timeline, and `rerun rrd compare` ignores it.
         .batcher_config(batcher())
         .enabled(true)
 }

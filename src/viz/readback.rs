@@ -159,11 +159,15 @@ impl Readback {
 
     /// Every row's content as `(entity, component, time, value)` with the value in arrow's debug
     /// form, sorted: two recordings of the same data give equal lists, however the SDK chunked
-    /// them and whatever their recording ids and row ids.
+    /// them and whatever their recording ids and row ids. The recording properties
+    /// (`/__properties`: name, start time) are left out, as `rerun rrd compare` does.
     pub fn content(&self) -> Vec<(String, String, RowTime, String)> {
         let mut out = Vec::new();
         for c in &self.chunks {
             let entity = c.entity_path().to_string();
+            if entity.starts_with("/__") {
+                continue;
+            }
             let times = |name: &'static str| {
                 c.timelines()
                     .get(&rerun::TimelineName::from_static_str(name))

@@ -12,7 +12,6 @@ use std::fmt::Write as _;
 /// One line about sample `k`: outcome, error to and name of the nearest target.
 pub fn sample_line(k: usize, episode: &Episode, sa: &SampleAnalysis) -> String {
     let outcome = match &sa.verdict {
-        Some(v) if v.success => "success".to_owned(),
         Some(v) => v.reason.clone(),
         None => "not judged (no meshes for the oracle)".to_owned(),
     };

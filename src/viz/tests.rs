@@ -222,6 +222,7 @@ fn recording_holds_the_contract_entities_and_values() {
         .iter()
         .enumerate()
         .all(|(j, (t, _))| t.1 == Some(j as i64)));
+    assert!((errs[2].1[0] - 0.4).abs() < 1e-9, "{errs:?}");
     assert!(!rb.timelines().contains("log_time"), "{:?}", rb.timelines());
 }
 

@@ -67,10 +67,7 @@ pub fn verdict(o: &Outcome) -> Verdict {
     Verdict {
         success: o.success,
         failure: o.failure.as_ref().map(|f| f.as_str().to_owned()),
-        reason: match &o.failure {
-            Some(f) => f.to_string(),
-            None => "success".into(),
-        },
+        reason: o.to_string(),
     }
 }
 
