@@ -5,7 +5,20 @@
 //!
 //! (Contract shared by `viz`, `eval` and `train`; the model issue implements [`Predictor`].)
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use crate::episode::{Cloud, Observation};
+use crate::geometry::farthest_point::farthest_point_indices;
+use crate::model::gumbel::{gumbel_hard, gumbel_noise};
+use crate::model::layers::{float_tensor, to_host};
+use crate::model::training::{init_network, load_config, load_network, sibling};
+use crate::model::{ModelConfig, ModelError, TaxPoseD};
+use burn::prelude::*;
+use burn::tensor::activation::softmax;
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 /// What the model believes for one observation.
 #[derive(Clone, Debug)]
@@ -77,4 +90,363 @@ pub struct StageTiming {
     pub prior_ms: f64,
     /// Gumbel draws + decoder forward for all K + Procrustes.
     pub decode_ms: f64,
+}
+
+/// The inference device: CUDA or wgpu when the crate is built with that feature, else flex.
+pub fn inference_device() -> Device {
+    #[cfg(feature = "cuda")]
+    {
+        return Device::cuda(0);
+    }
+    #[cfg(all(feature = "wgpu", not(feature = "cuda")))]
+    {
+        return Device::wgpu(burn::tensor::DeviceKind::DefaultDevice);
+    }
+    #[allow(unreachable_code)]
+    Device::flex()
+}
+
+/// The name of [`inference_device`]'s backend.
+fn device_name() -> &'static str {
+    if cfg!(feature = "cuda") {
+        "cuda"
+    } else if cfg!(feature = "wgpu") {
+        "wgpu"
+    } else {
+        "flex"
+    }
+}
+
+/// Name of the shipped weights (without extension) in `assets/`.
+pub const DEFAULT_WEIGHTS_STEM: &str = "taxposed";
+
+/// A trained (or randomly initialised) network ready to predict.
+#[derive(Debug)]
+pub struct Predictor {
+    model: TaxPoseD,
+    config: ModelConfig,
+    device: Device,
+    weights_sha256: Option<String>,
+}
+
+/// One observation downsampled and centred.
+struct Prepared {
+    /// World-frame points the model sees.
+    action_m: Vec<Point3<f32>>,
+    anchor_m: Vec<Point3<f32>>,
+    /// The common offset subtracted (the anchor centroid), world frame.
+    offset_m: Vector3<f64>,
+    /// `[1, N, 3]`, `[1, M, 3]` centred tensors.
+    action: Tensor<3>,
+    anchor: Tensor<3>,
+}
+
+fn check_cloud(c: &Cloud, what: &str) -> Result<(), ModelError> {
+    if c.is_empty() {
+        return Err(ModelError::BadInput(format!("the {what} cloud is empty")));
+    }
+    if let Some(i) = c
+        .points_m
+        .iter()
+        .position(|p| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()))
+    {
+        return Err(ModelError::BadInput(format!(
+            "the {what} cloud has a non-finite point (index {i})"
+        )));
+    }
+    Ok(())
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+impl Predictor {
+    /// Load `<weights>.bpk` and its configuration `<weights>.json` (`weights` may name either
+    /// or neither extension). Errors name the file and, for weights that do not fit the
+    /// configuration, the first mismatching tensor.
+    pub fn load(weights: &Path) -> Result<Predictor, ModelError> {
+        let config = load_config(weights)?;
+        let device = inference_device();
+        let model = load_network(&config, weights, &device)?;
+        let bpk = sibling(weights, "bpk");
+        let bytes = std::fs::read(&bpk).map_err(|source| ModelError::Io { path: bpk, source })?;
+        Ok(Self {
+            model: model.valid(),
+            config,
+            device,
+            weights_sha256: Some(hex(&Sha256::digest(&bytes))),
+        })
+    }
+
+    /// A randomly initialised network (for tests and benchmarks), deterministic for `seed`.
+    ///
+    /// # Panics
+    /// If `config` does not validate (a programming error; configurations from files go
+    /// through [`Predictor::load`], which returns the error instead).
+    pub fn from_config(config: &ModelConfig, seed: u64) -> Predictor {
+        if let Err(e) = config.validate() {
+            panic!("Predictor::from_config: {e}");
+        }
+        let device = inference_device();
+        let model = init_network(config, seed, &device);
+        Self {
+            model,
+            config: config.clone(),
+            device,
+            weights_sha256: None,
+        }
+    }
+
+    /// Wrap an already built network (e.g. a trainer's, moved to inference).
+    pub fn from_network(model: TaxPoseD, config: ModelConfig) -> Predictor {
+        let device = inference_device();
+        Self {
+            model: model.valid().to_device(&device),
+            config,
+            device,
+            weights_sha256: None,
+        }
+    }
+
+    /// The shipped weights: `assets/taxposed.bpk` of the source tree if it exists, else
+    /// `assets/taxposed.bpk` or `taxposed.bpk` next to the executable; the source-tree path
+    /// when none exists (so the error names it).
+    pub fn default_weights() -> PathBuf {
+        let file = format!("{DEFAULT_WEIGHTS_STEM}.bpk");
+        let source = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("assets")
+            .join(&file);
+        if source.is_file() {
+            return source;
+        }
+        if let Ok(exe) = std::env::current_exe() {
+            if let Some(dir) = exe.parent() {
+                for cand in [dir.join("assets").join(&file), dir.join(&file)] {
+                    if cand.is_file() {
+                        return cand;
+                    }
+                }
+            }
+        }
+        source
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// The network.
+    pub fn network(&self) -> &TaxPoseD {
+        &self.model
+    }
+
+    /// SHA-256 of the `.bpk` file (None for a random initialisation).
+    pub fn weights_sha256(&self) -> Option<String> {
+        self.weights_sha256.clone()
+    }
+
+    /// The burn backend running the model ("flex" on CPU).
+    pub fn backend_name(&self) -> &'static str {
+        device_name()
+    }
+
+    fn prepare(&self, obs: &Observation) -> Result<Prepared, ModelError> {
+        check_cloud(&obs.action, "action")?;
+        check_cloud(&obs.anchor, "anchor")?;
+        let (n, m) = (self.config.points_action, self.config.points_anchor);
+        let pick = |c: &Cloud, k: usize| -> Vec<Point3<f32>> {
+            farthest_point_indices(&c.points_m, k)
+                .into_iter()
+                .map(|i| c.points_m[i])
+                .collect()
+        };
+        let action_m = pick(&obs.action, n);
+        let anchor_m = pick(&obs.anchor, m);
+        let mut c = Vector3::<f64>::zeros();
+        for p in &anchor_m {
+            c += p.coords.cast::<f64>();
+        }
+        let offset_m = c / anchor_m.len() as f64;
+        let flat = |pts: &[Point3<f32>]| -> Vec<f32> {
+            pts.iter()
+                .flat_map(|p| {
+                    [
+                        (p.x as f64 - offset_m.x) as f32,
+                        (p.y as f64 - offset_m.y) as f32,
+                        (p.z as f64 - offset_m.z) as f32,
+                    ]
+                })
+                .collect()
+        };
+        let action = float_tensor(flat(&action_m), [1, n, 3], &self.device);
+        let anchor = float_tensor(flat(&anchor_m), [1, m, 3], &self.device);
+        Ok(Prepared {
+            action_m,
+            anchor_m,
+            offset_m,
+            action,
+            anchor,
+        })
+    }
+
+    /// K cross-poses for one observation: p(z|X) once, K Gumbel draws, the decoder batched
+    /// over K. Deterministic for `seed`. Everything returned is in the observation's world
+    /// frame.
+    pub fn predict(
+        &self,
+        observation: &Observation,
+        samples_k: usize,
+        seed: u64,
+    ) -> Result<Prediction, ModelError> {
+        if samples_k == 0 {
+            return Err(ModelError::BadInput("samples_k must be at least 1".into()));
+        }
+        let t0 = Instant::now();
+        let prep = self.prepare(observation)?;
+        let prepare_ms = ms(t0);
+        let (n, m) = (self.config.points_action, self.config.points_anchor);
+
+        let t1 = Instant::now();
+        let prior = self
+            .model
+            .prior_logits(prep.action.clone(), prep.anchor.clone());
+        let (prior_action, prior_anchor) = match &prior {
+            Some((la, lb)) => (
+                to_host(softmax(la.clone(), 1)),
+                to_host(softmax(lb.clone(), 1)),
+            ),
+            None => (Vec::new(), Vec::new()),
+        };
+        let prior_ms = ms(t1);
+
+        let t2 = Instant::now();
+        let batch = if prior.is_some() { samples_k } else { 1 };
+        let action = prep.action.clone().repeat_dim(0, batch);
+        let anchor = prep.anchor.clone().repeat_dim(0, batch);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let draws = prior.map(|(la, lb)| {
+            let za = gumbel_hard(
+                la.repeat_dim(0, batch),
+                gumbel_noise(&mut rng, batch * n),
+                self.config.gumbel_tau,
+            );
+            let zb = gumbel_hard(
+                lb.repeat_dim(0, batch),
+                gumbel_noise(&mut rng, batch * m),
+                self.config.gumbel_tau,
+            );
+            (za, zb)
+        });
+        let decoded = self
+            .model
+            .decode(action, anchor, draws.as_ref().map(|(a, b)| (a, b)));
+        let flows_a = to_host(decoded.output.flow_action);
+        let flows_b = to_host(decoded.output.flow_anchor);
+        let w_a = to_host(decoded.output.weights_action);
+        let w_b = to_host(decoded.output.weights_anchor);
+        let rot = to_host(decoded.transform.rotation);
+        let tr = to_host(decoded.transform.translation);
+        let lat_a = to_host(decoded.latent_action);
+        let lat_b = to_host(decoded.latent_anchor);
+        let decode_ms = ms(t2);
+
+        let c = prep.offset_m;
+        let to_world = Translation3::from(c);
+        let dist = |pts: &[Point3<f32>], p: &Point3<f32>| -> Vec<f32> {
+            pts.iter().map(|q| (q - p).norm()).collect()
+        };
+        let mut samples = Vec::with_capacity(samples_k);
+        for k in 0..samples_k {
+            let r = k.min(batch - 1);
+            let rm = Matrix3::from_row_iterator(rot[r * 9..r * 9 + 9].iter().map(|&v| v as f64));
+            let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&rm));
+            let t = Vector3::new(tr[r * 3] as f64, tr[r * 3 + 1] as f64, tr[r * 3 + 2] as f64);
+            let centred = Isometry3::from_parts(Translation3::from(t), rotation);
+            let transform = to_world * centred * to_world.inverse();
+            let world = |v: &[f32], i: usize| {
+                Point3::new(
+                    (v[i * 3] as f64 + c.x) as f32,
+                    (v[i * 3 + 1] as f64 + c.y) as f32,
+                    (v[i * 3 + 2] as f64 + c.z) as f32,
+                )
+            };
+            let latent_action_m = world(&lat_a, r);
+            let latent_anchor_m = world(&lat_b, r);
+            let vecs = |v: &[f32], len: usize| -> Vec<Vector3<f32>> {
+                (0..len)
+                    .map(|i| {
+                        Vector3::new(
+                            v[(r * len + i) * 3],
+                            v[(r * len + i) * 3 + 1],
+                            v[(r * len + i) * 3 + 2],
+                        )
+                    })
+                    .collect()
+            };
+            let (action_index, anchor_index) = match &draws {
+                Some((za, zb)) => (Some(za.index[r]), Some(zb.index[r])),
+                None => (None, None),
+            };
+            let (distance_action_m, distance_anchor_m) = match (action_index, anchor_index) {
+                (Some(i), Some(j)) => (
+                    dist(&prep.action_m, &prep.action_m[i]),
+                    dist(&prep.anchor_m, &prep.anchor_m[j]),
+                ),
+                _ => (
+                    dist(&prep.action_m, &latent_action_m),
+                    dist(&prep.anchor_m, &latent_anchor_m),
+                ),
+            };
+            samples.push(Sample {
+                action_index,
+                anchor_index,
+                latent_action_m,
+                latent_anchor_m,
+                distance_action_m,
+                distance_anchor_m,
+                flow_action_m: vecs(&flows_a, n),
+                flow_anchor_m: vecs(&flows_b, m),
+                weights_action: w_a[r * n..(r + 1) * n].to_vec(),
+                weights_anchor: w_b[r * m..(r + 1) * m].to_vec(),
+                transform,
+            });
+        }
+        Ok(Prediction {
+            action_points_m: prep.action_m,
+            anchor_points_m: prep.anchor_m,
+            prior_action,
+            prior_anchor,
+            posterior: None,
+            samples,
+            timing: StageTiming {
+                prepare_ms,
+                prior_ms,
+                decode_ms,
+            },
+        })
+    }
+
+    /// q(z|Y) over a demo (downsampled like an observation), world frame. The TAX-Pose
+    /// baseline has no q(z|Y) and answers with an error.
+    pub fn posterior(&self, demo: &Observation) -> Result<Posterior, ModelError> {
+        let prep = self.prepare(demo)?;
+        let Some((qa, qb)) = self.model.posterior_logits(prep.action, prep.anchor) else {
+            return Err(ModelError::BadInput(format!(
+                "the {} variant has no q(z|Y)",
+                self.config.variant.as_str()
+            )));
+        };
+        Ok(Posterior {
+            action_points_m: prep.action_m,
+            anchor_points_m: prep.anchor_m,
+            action: to_host(softmax(qa, 1)),
+            anchor: to_host(softmax(qb, 1)),
+        })
+    }
 }

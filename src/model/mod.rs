@@ -1,1 +1,26 @@
-//! TAX-PoseD in burn (model issue): encoder q(z|Y), prior p(z|X), decoder, Procrustes, losses.
+//! TAX-PoseD in burn: encoder q(z|Y), prior p(z|X), latent-conditioned TAX-Pose decoder,
+//! differentiable Procrustes, losses, and the training step.
+//!
+//! Tensor shapes: `B` batch, `N` action points, `M` anchor points, `W` width; points are metres
+//! in the frame the caller gives (the [`crate::infer::Predictor`] centres the observation).
+
+pub mod config;
+pub mod decoder;
+pub mod dgcnn;
+pub mod distance;
+pub mod encoder;
+pub mod error;
+pub mod gumbel;
+pub mod init;
+pub mod knn;
+pub mod layers;
+pub mod losses;
+pub mod network;
+pub mod prior;
+pub mod procrustes;
+pub mod training;
+pub mod transformer;
+
+pub use config::{ModelConfig, Variant};
+pub use error::ModelError;
+pub use network::TaxPoseD;

@@ -1,0 +1,200 @@
+//! Model configuration: sizes, the variant, and the two presets (`cpu_default`, `paper`).
+//!
+//! Saved as JSON next to the weights (`<weights>.json`), so a weights file is always read with
+//! the configuration that made it.
+
+use burn::config::Config;
+use serde::{Deserialize, Serialize};
+
+/// Which of the three compared methods the configuration builds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Variant {
+    /// TAX-PoseD with the learned prior p(z|X) (ours).
+    LearnedPrior,
+    /// TAX-PoseD with a uniform prior over the points.
+    UniformPrior,
+    /// TAX-Pose: no latent, each object centred on its mean, 3-D decoder input.
+    TaxPose,
+}
+
+impl Variant {
+    /// Whether the decoder is conditioned on a latent z = (p_A, p_B).
+    pub fn has_latent(self) -> bool {
+        !matches!(self, Variant::TaxPose)
+    }
+
+    /// Lowercase name used in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Variant::LearnedPrior => "learned_prior",
+            Variant::UniformPrior => "uniform_prior",
+            Variant::TaxPose => "taxpose",
+        }
+    }
+}
+
+/// All sizes of the network. Point counts are per object; widths are feature channels.
+#[derive(Config, Debug, PartialEq)]
+pub struct ModelConfig {
+    /// Preset name, e.g. `cpu-small` or `paper`.
+    pub name: String,
+    /// Which method.
+    pub variant: Variant,
+    /// N_A: action points the model sees (the observation is farthest-point downsampled to it).
+    pub points_action: usize,
+    /// N_B: anchor points the model sees.
+    pub points_anchor: usize,
+    /// Embedding width of the DGCNNs and transformers (paper: 512).
+    pub width: usize,
+    /// Output channels of the DGCNN edge convolutions (paper: 64, 64, 128, 256).
+    pub edge_channels: Vec<usize>,
+    /// Neighbours per point in the kNN graph, self included (paper: 20).
+    pub k: usize,
+    /// Attention heads (paper: 4).
+    pub heads: usize,
+    /// Transformer feed-forward width (paper: 1024).
+    pub ff: usize,
+    /// Hidden widths of the per-point flow/weight head (paper: 256, 128, 64).
+    pub head_hidden: Vec<usize>,
+    /// Hidden widths of the prior's per-point MLP (paper: 64, 64, 64, 128, 512).
+    pub prior_hidden: Vec<usize>,
+    /// Base width of the PointNet++ encoder q(z|Y); the paper's channel lists are scaled by
+    /// `encoder_width / 64` (paper: 64).
+    pub encoder_width: usize,
+    /// PointNet++ SA1: fraction of points kept as centroids (paper 0.2).
+    #[config(default = 0.2)]
+    pub sa1_ratio: f64,
+    /// PointNet++ SA1 ball radius, metres (paper 0.2).
+    #[config(default = 0.2)]
+    pub sa1_radius_m: f64,
+    /// PointNet++ SA2: fraction of SA1 centroids kept (paper 0.25).
+    #[config(default = 0.25)]
+    pub sa2_ratio: f64,
+    /// PointNet++ SA2 ball radius, metres (paper 0.4).
+    #[config(default = 0.4)]
+    pub sa2_radius_m: f64,
+    /// Neighbours per ball (paper 64).
+    #[config(default = 64)]
+    pub ball_neighbours: usize,
+    /// Gumbel-softmax temperature τ (paper 1).
+    #[config(default = 1.0)]
+    pub gumbel_tau: f64,
+}
+
+impl ModelConfig {
+    /// The CPU default (`cpu-small`), chosen by measurement on 2 cores (see the model
+    /// benchmark): 256 points per object, width 128, k 16, ff 256, 4 heads.
+    pub fn cpu_default() -> Self {
+        Self {
+            name: "cpu-small".into(),
+            variant: Variant::LearnedPrior,
+            points_action: 256,
+            points_anchor: 256,
+            width: 128,
+            edge_channels: vec![64, 64, 128, 256],
+            k: 16,
+            heads: 4,
+            ff: 256,
+            head_hidden: vec![256, 128, 64],
+            prior_hidden: vec![64, 64, 64, 128, 512],
+            encoder_width: 32,
+            sa1_ratio: 0.2,
+            sa1_radius_m: 0.2,
+            sa2_ratio: 0.25,
+            sa2_radius_m: 0.4,
+            ball_neighbours: 32,
+            gumbel_tau: 1.0,
+        }
+    }
+
+    /// The paper's sizes: 1024 points per object, width 512, k 20, ff 1024, 4 heads.
+    pub fn paper() -> Self {
+        Self {
+            name: "paper".into(),
+            variant: Variant::LearnedPrior,
+            points_action: 1024,
+            points_anchor: 1024,
+            width: 512,
+            edge_channels: vec![64, 64, 128, 256],
+            k: 20,
+            heads: 4,
+            ff: 1024,
+            head_hidden: vec![256, 128, 64],
+            prior_hidden: vec![64, 64, 64, 128, 512],
+            encoder_width: 64,
+            sa1_ratio: 0.2,
+            sa1_radius_m: 0.2,
+            sa2_ratio: 0.25,
+            sa2_radius_m: 0.4,
+            ball_neighbours: 64,
+            gumbel_tau: 1.0,
+        }
+    }
+
+    /// A very small configuration for fast tests (32 points per object, width 32).
+    pub fn tiny() -> Self {
+        Self {
+            name: "tiny".into(),
+            variant: Variant::LearnedPrior,
+            points_action: 32,
+            points_anchor: 40,
+            width: 32,
+            edge_channels: vec![16, 16, 32],
+            k: 8,
+            heads: 4,
+            ff: 64,
+            head_hidden: vec![32, 16],
+            prior_hidden: vec![32, 32],
+            encoder_width: 16,
+            sa1_ratio: 0.25,
+            sa1_radius_m: 0.2,
+            sa2_ratio: 0.5,
+            sa2_radius_m: 0.4,
+            ball_neighbours: 8,
+            gumbel_tau: 1.0,
+        }
+    }
+
+    /// The same configuration with another variant.
+    pub fn with_variant_set(mut self, variant: Variant) -> Self {
+        self.variant = variant;
+        self
+    }
+
+    /// Decoder input channels: 4 (xyz + distance feature) with a latent, 3 for TAX-Pose.
+    pub fn decoder_in_dims(&self) -> usize {
+        if self.variant.has_latent() {
+            4
+        } else {
+            3
+        }
+    }
+
+    /// Checks that the sizes make a network; the first problem as a sentence.
+    pub fn validate(&self) -> Result<(), String> {
+        let checks: [(bool, &str); 9] = [
+            (self.points_action >= 2, "points_action must be at least 2"),
+            (self.points_anchor >= 2, "points_anchor must be at least 2"),
+            (self.width > 0, "width must be positive"),
+            (
+                self.heads > 0 && self.width.is_multiple_of(self.heads),
+                "width must be a multiple of heads",
+            ),
+            (
+                !self.edge_channels.is_empty(),
+                "edge_channels must not be empty",
+            ),
+            (
+                self.k >= 1 && self.k <= self.points_action.min(self.points_anchor),
+                "k must be between 1 and the smaller point count",
+            ),
+            (self.ff > 0, "ff must be positive"),
+            (self.encoder_width >= 4, "encoder_width must be at least 4"),
+            (self.gumbel_tau > 0.0, "gumbel_tau must be positive"),
+        ];
+        match checks.iter().find(|(ok, _)| !ok) {
+            Some((_, why)) => Err(format!("model config `{}`: {why}", self.name)),
+            None => Ok(()),
+        }
+    }
+}

@@ -1,0 +1,161 @@
+//! Shapes of every module of the network, and of a prediction, for all three variants.
+
+mod model_support;
+
+use burn::prelude::*;
+use taxposed::infer::Predictor;
+use taxposed::model::decoder::Decoder;
+use taxposed::model::dgcnn::Dgcnn;
+use taxposed::model::encoder::Encoder;
+use taxposed::model::prior::Prior;
+use taxposed::model::transformer::CrossTransformer;
+use taxposed::model::{ModelConfig, Variant};
+
+fn rand3(b: usize, n: usize, d: usize, dev: &Device) -> Tensor<3> {
+    Tensor::random(
+        [b, n, d],
+        burn::tensor::Distribution::Uniform(-0.2, 0.2),
+        dev,
+    )
+}
+
+#[test]
+fn every_module_has_the_documented_shapes() {
+    let dev = Device::flex();
+    let c = ModelConfig::tiny();
+    let (b, n, m) = (2, c.points_action, c.points_anchor);
+
+    let dg = Dgcnn::new(4, &c.edge_channels, c.width, c.k, &dev);
+    assert_eq!(dg.forward(rand3(b, n, 4, &dev)).dims(), [b, n, c.width]);
+
+    let tf = CrossTransformer::new(c.width, c.heads, c.ff, &dev);
+    let (out, att) = tf.forward(rand3(b, n, c.width, &dev), rand3(b, m, c.width, &dev), true);
+    assert_eq!(out.dims(), [b, n, c.width]);
+    let att = att.expect("weights asked for");
+    assert_eq!(att.dims(), [b, n, m]);
+    let rows: Vec<f32> = att.sum_dim(2).into_data().iter::<f32>().collect();
+    assert!(
+        rows.iter().all(|s| (s - 1.0).abs() < 1e-4),
+        "attention rows sum to 1: {rows:?}"
+    );
+
+    let enc = Encoder::new(&c, &dev);
+    let (qa, qb) = enc.forward(rand3(b, n, 3, &dev), rand3(b, m, 3, &dev));
+    assert_eq!((qa.dims(), qb.dims()), ([b, n], [b, m]));
+
+    let prior = Prior::new(&c, &dev);
+    let (pa, pb) = prior.forward(rand3(b, n, 3, &dev), rand3(b, m, 3, &dev));
+    assert_eq!((pa.dims(), pb.dims()), ([b, n], [b, m]));
+
+    let dec = Decoder::new(&c, &dev);
+    let out = dec.forward(
+        rand3(b, n, 4, &dev),
+        rand3(b, m, 4, &dev),
+        rand3(b, n, 3, &dev),
+        rand3(b, m, 3, &dev),
+    );
+    assert_eq!(out.flow_action.dims(), [b, n, 3]);
+    assert_eq!(out.flow_anchor.dims(), [b, m, 3]);
+    assert_eq!(out.weights_action.dims(), [b, n]);
+    assert_eq!(out.weights_anchor.dims(), [b, m]);
+    let w: Vec<f32> = out
+        .weights_action
+        .sum_dim(1)
+        .into_data()
+        .iter::<f32>()
+        .collect();
+    assert!(w.iter().all(|s| (s - 1.0).abs() < 1e-4), "{w:?}");
+}
+
+#[test]
+fn predictions_have_the_documented_shapes_for_every_variant() {
+    let obs = model_support::observation(3, 70, 90);
+    for variant in [
+        Variant::LearnedPrior,
+        Variant::UniformPrior,
+        Variant::TaxPose,
+    ] {
+        let c = ModelConfig::tiny().with_variant_set(variant);
+        let p = Predictor::from_config(&c, 1);
+        let k = 3;
+        let pred = p.predict(&obs, k, 5).expect("predict");
+        let (n, m) = (c.points_action, c.points_anchor);
+        assert_eq!(pred.action_points_m.len(), n);
+        assert_eq!(pred.anchor_points_m.len(), m);
+        assert_eq!(pred.samples.len(), k);
+        if variant == Variant::TaxPose {
+            assert!(pred.prior_action.is_empty() && pred.prior_anchor.is_empty());
+            assert!(pred.samples.iter().all(|s| s.action_index.is_none()));
+        } else {
+            assert_eq!((pred.prior_action.len(), pred.prior_anchor.len()), (n, m));
+            let s: f32 = pred.prior_action.iter().sum();
+            assert!((s - 1.0).abs() < 1e-4);
+            if variant == Variant::UniformPrior {
+                assert!(pred
+                    .prior_action
+                    .iter()
+                    .all(|p| (p - 1.0 / n as f32).abs() < 1e-6));
+            }
+        }
+        for s in &pred.samples {
+            assert_eq!((s.flow_action_m.len(), s.flow_anchor_m.len()), (n, m));
+            assert_eq!((s.weights_action.len(), s.weights_anchor.len()), (n, m));
+            assert_eq!(
+                (s.distance_action_m.len(), s.distance_anchor_m.len()),
+                (n, m)
+            );
+            let r = s.transform.rotation.to_rotation_matrix();
+            assert!((r.matrix().determinant() - 1.0).abs() < 1e-6);
+            if let (Some(i), Some(j)) = (s.action_index, s.anchor_index) {
+                assert_eq!(s.distance_action_m[i], 0.0);
+                assert_eq!(s.distance_anchor_m[j], 0.0);
+                assert!((pred.action_points_m[i] - s.latent_action_m).norm() < 1e-5);
+                assert!((pred.anchor_points_m[j] - s.latent_anchor_m).norm() < 1e-5);
+            }
+        }
+        if variant != Variant::TaxPose {
+            let post = p.posterior(&obs).expect("posterior");
+            assert_eq!((post.action.len(), post.anchor.len()), (n, m));
+        } else {
+            assert!(p.posterior(&obs).is_err());
+        }
+    }
+}
+
+#[test]
+fn prediction_is_deterministic_for_a_seed_and_varies_with_it() {
+    let obs = model_support::observation(4, 50, 60);
+    let p = Predictor::from_config(&ModelConfig::tiny(), 2);
+    let a = p.predict(&obs, 4, 11).unwrap();
+    let b = p.predict(&obs, 4, 11).unwrap();
+    let c = p.predict(&obs, 4, 12).unwrap();
+    let idx = |x: &taxposed::infer::Prediction| {
+        x.samples
+            .iter()
+            .map(|s| (s.action_index, s.anchor_index))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(idx(&a), idx(&b));
+    for (s, t) in a.samples.iter().zip(&b.samples) {
+        assert_eq!(s.transform, t.transform);
+    }
+    assert_ne!(idx(&a), idx(&c), "another seed draws other latents");
+    // Same seed for the network init gives the same network.
+    let q = Predictor::from_config(&ModelConfig::tiny(), 2);
+    let d = q.predict(&obs, 4, 11).unwrap();
+    assert_eq!(a.samples[0].transform, d.samples[0].transform);
+}
+
+#[test]
+fn bad_observations_are_errors_not_panics() {
+    let p = Predictor::from_config(&ModelConfig::tiny(), 0);
+    let mut obs = model_support::observation(5, 40, 40);
+    assert!(p.predict(&obs, 0, 0).is_err());
+    obs.anchor.points_m.clear();
+    let e = p.predict(&obs, 1, 0).unwrap_err().to_string();
+    assert!(e.contains("anchor") && e.contains("empty"), "{e}");
+    let mut obs = model_support::observation(5, 40, 40);
+    obs.action.points_m[3].y = f32::NAN;
+    let e = p.predict(&obs, 1, 0).unwrap_err().to_string();
+    assert!(e.contains("non-finite"), "{e}");
+}
