@@ -75,6 +75,12 @@ pub enum EpisodeErrorKind {
     /// A cloud that has no finite point.
     #[error("cloud has no finite points ({dropped} non-finite dropped)")]
     NoFinitePoints { dropped: usize },
+    /// No message at or before the time asked for with `--at`.
+    #[error("no message at or before {at_s} s{}", first_s.map(|t| format!(" (first is at {t} s)")).unwrap_or_default())]
+    NothingAt { at_s: f64, first_s: Option<f64> },
+    /// `/scene/points` (or an NPZ) has no finite point with the class of the action or anchor.
+    #[error("no finite points with class {class} ({role})")]
+    EmptyClass { class: i64, role: &'static str },
     /// Writing failed.
     #[error("cannot write: {0}")]
     Write(String),

@@ -5,11 +5,113 @@
 //! right-handed, z up (contracts §1). Poses carried by a message (e.g. `foxglove.PointCloud.pose`)
 //! are already applied.
 
+pub mod cloud_message;
+pub mod episode_json;
 pub mod error;
+pub mod foxglove_json;
+pub mod foxglove_proto;
+pub mod mcap_read;
+pub mod mcap_write;
+pub mod npz;
+pub mod ply;
+pub mod point_fields;
+pub mod pointcloud2_cdr;
 pub use error::{EpisodeError, EpisodeErrorKind};
 
 use nalgebra::{Isometry3, Point3};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// Task name used where a file does not say.
+pub const UNKNOWN_TASK: &str = "unknown";
+
+/// How to read an episode file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReadOptions {
+    /// `--at SECONDS`: take the observation X as the last message at or before this log time
+    /// (seconds) on each cloud topic; `None` = the first message.
+    pub at_s: Option<f64>,
+    /// Topic of the action cloud (default `/action/points`).
+    pub action_topic: String,
+    /// Topic of the anchor cloud (default `/anchor/points`).
+    pub anchor_topic: String,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        Self {
+            at_s: None,
+            action_topic: "/action/points".into(),
+            anchor_topic: "/anchor/points".into(),
+        }
+    }
+}
+
+/// Reads one episode file, dispatching on the extension: `.mcap` (contracts §1) or `.npz`
+/// (TAX-Pose/NDF: `clouds` `[P, 3]`, `classes` `[P]`, optional `colors` `[P, 3]`). Clouds are
+/// in the world frame (message poses applied), metres; non-finite points are dropped and
+/// counted in [`Episode::dropped_points`]; non-fatal problems are in [`Episode::warnings`].
+///
+/// Errors name the file (and the topic or array where there is one) and never panic.
+pub fn read_episode(path: &Path, opts: &ReadOptions) -> Result<Episode, EpisodeError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("mcap") => mcap_read::read_mcap(path, opts),
+        Some("npz") => npz::read_npz(path),
+        _ => Err(EpisodeError::file(
+            path,
+            EpisodeErrorKind::NotFormat {
+                format: "episode",
+                detail: "unknown extension (expected .mcap or .npz; PLY clouds come in pairs: --action A.ply --anchor B.ply)"
+                    .into(),
+            },
+        )),
+    }
+}
+
+/// Reads an observation from two PLY files (binary or ASCII, float or double `x,y,z`,
+/// optional uchar `red,green,blue`): the action cloud and the anchor cloud, world frame,
+/// metres. The episode has no demo, no targets and no meshes; its name is the action file's
+/// stem.
+pub fn read_ply_pair(action: &Path, anchor: &Path) -> Result<Episode, EpisodeError> {
+    let (action_cloud, dropped_a) = ply::read_ply_cloud(action)?;
+    let (anchor_cloud, dropped_b) = ply::read_ply_cloud(anchor)?;
+    Ok(Episode {
+        source: action.to_path_buf(),
+        name: file_stem(action),
+        task: UNKNOWN_TASK.into(),
+        kind: EpisodeKind::Observation,
+        seed: None,
+        observation: Observation {
+            action: action_cloud,
+            anchor: anchor_cloud,
+        },
+        demo: None,
+        targets: Vec::new(),
+        meshes: Meshes::default(),
+        dropped_points: dropped_a + dropped_b,
+        warnings: Vec::new(),
+    })
+}
+
+/// Writes `episode` as an MCAP file readable by [`read_episode`], Python's `mcap` and
+/// Foxglove: JSON `foxglove.PointCloud` on `/action/points` and `/anchor/points` (observation X
+/// at log time 0, demo Y if any at 1 s; identity pose, frame `world`), `/episode`
+/// (`taxposed.Episode`) and one `taxposed.Mesh` message per part on `/action/mesh` and
+/// `/anchor/mesh`; zstd chunks. Atomic: written to a temporary file in the same directory and
+/// renamed, so a failure leaves no partial file. Empty or non-finite clouds are refused.
+pub fn write_mcap(path: &Path, episode: &Episode) -> Result<(), EpisodeError> {
+    mcap_write::write_mcap(path, episode)
+}
+
+/// The file name without its extension, for episodes that carry no name.
+pub(crate) fn file_stem(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "episode".into())
+}
 
 /// A point cloud in the world frame.
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -1,0 +1,238 @@
+//! TAX-Pose / NDF `.npz` demos: `clouds` `[P, 3]` (float64 or float32, world frame, metres),
+//! `classes` `[P]` (0 = action, 1 = anchor, others ignored; float or integer) and optional
+//! `colors` `[P, 3]` (uint8, or float in 0–1 or 0–255). Other arrays (pickled ids, poses) are
+//! ignored.
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::Path;
+
+use nalgebra::Point3;
+use ndarray::{Array1, Array2};
+use ndarray_npy::{NpzReader, ReadNpzError};
+
+use super::mcap_read::{ACTION_CLASS, ANCHOR_CLASS};
+use super::{Cloud, Episode, EpisodeError, EpisodeErrorKind, EpisodeKind, Meshes, Observation};
+
+type Npz = NpzReader<BufReader<File>>;
+
+fn read_f64_2d(npz: &mut Npz, name: &str) -> Result<Array2<f64>, ReadNpzError> {
+    match npz.by_name::<ndarray::OwnedRepr<f64>, ndarray::Ix2>(name) {
+        Ok(a) => Ok(a),
+        Err(_) => npz
+            .by_name::<ndarray::OwnedRepr<f32>, ndarray::Ix2>(name)
+            .map(|a| a.mapv(f64::from)),
+    }
+}
+
+fn read_labels(npz: &mut Npz, name: &str) -> Result<Array1<f64>, ReadNpzError> {
+    macro_rules! try_as {
+        ($first:ty $(, $t:ty)*) => {{
+            let result = npz.by_name::<ndarray::OwnedRepr<$first>, ndarray::Ix1>(name).map(|a| a.mapv(|v| v as f64));
+            $(
+                let result = match result {
+                    Ok(a) => Ok(a),
+                    Err(_) => npz.by_name::<ndarray::OwnedRepr<$t>, ndarray::Ix1>(name).map(|a| a.mapv(|v| v as f64)),
+                };
+            )*
+            result
+        }};
+    }
+    try_as!(f64, f32, i64, i32, u8, i8, u16, i16, u32, u64)
+}
+
+fn read_colors(npz: &mut Npz, name: &str) -> Option<Vec<[u8; 3]>> {
+    if let Ok(a) = npz.by_name::<ndarray::OwnedRepr<u8>, ndarray::Ix2>(name) {
+        if a.ncols() != 3 {
+            return None;
+        }
+        return Some(a.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect());
+    }
+    let a = read_f64_2d(npz, name).ok()?;
+    if a.ncols() != 3 {
+        return None;
+    }
+    let max = a
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    let scale = if max <= 1.0 { 255.0 } else { 1.0 };
+    let to_u8 = |v: f64| (v * scale).round().clamp(0.0, 255.0) as u8;
+    Some(
+        a.rows()
+            .into_iter()
+            .map(|r| [to_u8(r[0]), to_u8(r[1]), to_u8(r[2])])
+            .collect(),
+    )
+}
+
+/// Reads a TAX-Pose/NDF `.npz` as an observation episode (no demo, no targets).
+pub fn read_npz(path: &Path) -> Result<Episode, EpisodeError> {
+    let file = File::open(path).map_err(|e| EpisodeError::file(path, EpisodeErrorKind::Io(e)))?;
+    let len = file.metadata().map(|m| m.len()).unwrap_or(0);
+    if len == 0 {
+        return Err(EpisodeError::file(path, EpisodeErrorKind::Empty));
+    }
+    let not_npz = |detail: String| {
+        EpisodeError::file(
+            path,
+            EpisodeErrorKind::NotFormat {
+                format: "NPZ",
+                detail,
+            },
+        )
+    };
+    let mut npz = NpzReader::new(BufReader::new(file)).map_err(|e| not_npz(e.to_string()))?;
+    let names = npz.names().map_err(|e| not_npz(e.to_string()))?;
+    for required in ["clouds", "classes"] {
+        if !names.iter().any(|n| n == required) {
+            return Err(EpisodeError::topic(
+                path,
+                required,
+                EpisodeErrorKind::MissingTopic {
+                    available: format!("arrays: {}", names.join(", ")),
+                },
+            ));
+        }
+    }
+    let clouds = read_f64_2d(&mut npz, "clouds").map_err(|e| {
+        EpisodeError::topic(
+            path,
+            "clouds",
+            EpisodeErrorKind::BadField(format!("expected a float [P, 3] array: {e}")),
+        )
+    })?;
+    if clouds.ncols() != 3 {
+        return Err(EpisodeError::topic(
+            path,
+            "clouds",
+            EpisodeErrorKind::BadField(format!("shape is {:?}, expected [P, 3]", clouds.shape())),
+        ));
+    }
+    let classes = read_labels(&mut npz, "classes").map_err(|e| {
+        EpisodeError::topic(
+            path,
+            "classes",
+            EpisodeErrorKind::BadField(format!("expected a numeric [P] array: {e}")),
+        )
+    })?;
+    if classes.len() != clouds.nrows() {
+        return Err(EpisodeError::topic(
+            path,
+            "classes",
+            EpisodeErrorKind::BadField(format!(
+                "has {} labels for {} points",
+                classes.len(),
+                clouds.nrows()
+            )),
+        ));
+    }
+    let mut warnings = Vec::new();
+    let colors = if names.iter().any(|n| n == "colors") {
+        let c = read_colors(&mut npz, "colors").filter(|c| c.len() == clouds.nrows());
+        if c.is_none() {
+            warnings.push(format!(
+                "{}: array `colors` is not a [P, 3] numeric array (e.g. pickled None); ignored",
+                path.display()
+            ));
+        }
+        c
+    } else {
+        None
+    };
+
+    let mut action = Cloud {
+        points_m: Vec::new(),
+        colors: colors.as_ref().map(|_| Vec::new()),
+    };
+    let mut anchor = action.clone();
+    let mut dropped = 0;
+    for (i, row) in clouds.rows().into_iter().enumerate() {
+        let p = [row[0], row[1], row[2]];
+        if !p.iter().all(|v| v.is_finite()) {
+            dropped += 1;
+            continue;
+        }
+        let label = classes[i];
+        let target = if label == ACTION_CLASS as f64 {
+            &mut action
+        } else if label == ANCHOR_CLASS as f64 {
+            &mut anchor
+        } else {
+            continue;
+        };
+        target
+            .points_m
+            .push(Point3::new(p[0] as f32, p[1] as f32, p[2] as f32));
+        if let (Some(out), Some(src)) = (target.colors.as_mut(), colors.as_ref()) {
+            out.push(src[i]);
+        }
+    }
+    for (cloud, class, role) in [
+        (&action, ACTION_CLASS, "action"),
+        (&anchor, ANCHOR_CLASS, "anchor"),
+    ] {
+        if cloud.is_empty() {
+            return Err(EpisodeError::topic(
+                path,
+                "classes",
+                EpisodeErrorKind::EmptyClass { class, role },
+            ));
+        }
+    }
+    Ok(Episode {
+        source: path.to_path_buf(),
+        name: super::file_stem(path),
+        task: super::UNKNOWN_TASK.into(),
+        kind: EpisodeKind::Observation,
+        seed: None,
+        observation: Observation { action, anchor },
+        demo: None,
+        targets: Vec::new(),
+        meshes: Meshes::default(),
+        dropped_points: dropped,
+        warnings,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+    use ndarray_npy::NpzWriter;
+
+    #[test]
+    fn splits_by_class_and_drops_nan() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("demo.npz");
+        let mut w = NpzWriter::new(File::create(&p).unwrap());
+        let clouds = array![
+            [0.0, 0.0, 1.0],
+            [1.0, 2.0, 3.0],
+            [f64::NAN, 0.0, 0.0],
+            [4.0, 5.0, 6.0],
+            [9.0, 9.0, 9.0]
+        ];
+        w.add_array("clouds", &clouds).unwrap();
+        w.add_array("classes", &array![0.0, 1.0, 0.0, 1.0, 2.0])
+            .unwrap();
+        w.add_array(
+            "colors",
+            &array![[1u8, 2, 3], [4, 5, 6], [7, 8, 9], [10, 11, 12], [0, 0, 0]],
+        )
+        .unwrap();
+        w.finish().unwrap();
+        let ep = read_npz(&p).unwrap();
+        assert_eq!(
+            ep.observation.action.points_m,
+            vec![Point3::new(0.0, 0.0, 1.0)]
+        );
+        assert_eq!(ep.observation.anchor.len(), 2);
+        assert_eq!(
+            ep.observation.anchor.colors,
+            Some(vec![[4, 5, 6], [10, 11, 12]])
+        );
+        assert_eq!(ep.dropped_points, 1);
+    }
+}
