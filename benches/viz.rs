@@ -25,11 +25,15 @@ fn weights(dir: &Path) -> PathBuf {
     if shipped.is_file() {
         return shipped;
     }
-    eprintln!("bench: no trained weights at {}; using random weights", shipped.display());
+    eprintln!(
+        "bench: no trained weights at {}; using random weights",
+        shipped.display()
+    );
     let path = dir.join("random.bpk");
     let config = taxposed::model::config::ModelConfig::cpu_default();
     let p = taxposed::infer::Predictor::from_config(&config, 7);
-    taxposed::model::training::save_weights(p.network(), p.config(), &path).expect("save random weights");
+    taxposed::model::training::save_weights(p.network(), p.config(), &path)
+        .expect("save random weights");
     path
 }
 
@@ -43,7 +47,11 @@ fn run_viz(args: &[&std::ffi::OsStr]) -> Run {
     let rss_file = std::env::temp_dir().join(format!("viz-bench-rss-{}", std::process::id()));
     let mut cmd = if have_time {
         let mut c = Command::new("/usr/bin/time");
-        c.arg("-f").arg("%M").arg("-o").arg(&rss_file).arg(env!("CARGO_BIN_EXE_viz"));
+        c.arg("-f")
+            .arg("%M")
+            .arg("-o")
+            .arg(&rss_file)
+            .arg(env!("CARGO_BIN_EXE_viz"));
         c
     } else {
         Command::new(env!("CARGO_BIN_EXE_viz"))
@@ -59,7 +67,10 @@ fn run_viz(args: &[&std::ffi::OsStr]) -> Run {
         .ok()
         .and_then(|s| s.lines().last().and_then(|l| l.trim().parse().ok()));
     std::fs::remove_file(&rss_file).ok();
-    Run { wall_s, peak_rss_kb }
+    Run {
+        wall_s,
+        peak_rss_kb,
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -73,8 +84,14 @@ fn main() {
     let episode = root().join("recordings/2racks.mcap");
     let out = dir.path().join("out.rrd");
     let report = dir.path().join("report.json");
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    println!("viz bench: {} cores available, weights {}", cores, w.display());
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    println!(
+        "viz bench: {} cores available, weights {}",
+        cores,
+        w.display()
+    );
 
     let mut walls = Vec::new();
     let mut rss = Vec::new();
@@ -123,7 +140,9 @@ fn main() {
         println!("no recordings/*.mcap: skipping the 50-episode comparison");
         return;
     }
-    let inputs: Vec<PathBuf> = (0..50).map(|i| sources[i % sources.len()].clone()).collect();
+    let inputs: Vec<PathBuf> = (0..50)
+        .map(|i| sources[i % sources.len()].clone())
+        .collect();
     let many = dir.path().join("many.rrd");
     let mut args: Vec<&std::ffi::OsStr> = inputs.iter().map(|p| p.as_os_str()).collect();
     let tail: [&std::ffi::OsStr; 6] = [

@@ -31,7 +31,6 @@ pub fn blueprint(spec: &LayoutSpec) -> Blueprint {
     let scene = Spatial3DView::new("scene + prior p(z|X)")
         .with_origin(paths::WORLD)
         .with_contents([
-            format!("+ {}/**", paths::MESHES),
             format!("+ {}/**", "world/prior"),
             format!("+ {}/**", paths::TARGETS),
         ]);
@@ -112,7 +111,7 @@ pub fn blueprint(spec: &LayoutSpec) -> Blueprint {
         .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
         .with_time_panel(
             TimePanel::new()
-                .with_state(PanelState::Expanded)
+                .with_state(PanelState::Collapsed)
                 .with_timeline(paths::TIMELINE_SAMPLE)
                 .with_play_state(PlayState::Paused),
         )

@@ -278,11 +278,22 @@ fn save_is_atomic_and_reads_back() {
     let a = EpisodeAnalysis::new(&ep, &pred, &verdicts(4));
     let rec = Recording::open(&Output::Save(target.clone()), "atomic").unwrap();
     super::log_episode(rec.stream(), 0, &ep, &pred, &a).unwrap();
-    rec.send_blueprint(&super::LayoutSpec { samples: 4, has_demo: false }).unwrap();
+    rec.send_blueprint(&super::LayoutSpec {
+        samples: 4,
+        has_demo: false,
+    })
+    .unwrap();
     assert!(!target.exists(), "target must not appear before finish");
     assert_eq!(rec.finish().unwrap(), Some(target.clone()));
-    let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
-    assert_eq!(names, vec![std::ffi::OsString::from("out.rrd")], "temporary file left behind");
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        names,
+        vec![std::ffi::OsString::from("out.rrd")],
+        "temporary file left behind"
+    );
     let rb = Readback::from_file(&target).unwrap();
     assert!(rb.blueprint_messages > 0);
     assert!(rb.entities().contains(&paths::sample_placement(3)));

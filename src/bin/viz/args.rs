@@ -13,11 +13,13 @@ use taxposed::viz::Output;
 /// each placement failed.
 #[derive(Debug, Parser)]
 #[command(name = "viz", version, about, long_about = None)]
-#[command(after_help = "Examples:\n  viz recordings/2racks.mcap --save out.rrd\n  \
+#[command(
+    after_help = "Examples:\n  viz recordings/2racks.mcap --save out.rrd\n  \
 viz recordings/*.mcap --save all.rrd --report report.json\n  \
 viz --action mug.ply --anchor rack.ply --save out.rrd\n  \
 viz episode.mcap --stdout | rerun -\n  \
-viz episode.mcap --connect            # a viewer already running (`rerun`)")]
+viz episode.mcap --connect            # a viewer already running (`rerun`)"
+)]
 pub struct Args {
     /// Episode files: .mcap (contracts §1) or TAX-Pose/NDF .npz demos.
     #[arg(value_name = "EPISODE")]
@@ -99,7 +101,9 @@ impl Input {
     pub fn describe(&self) -> String {
         match self {
             Input::Episode(p) => p.display().to_string(),
-            Input::PlyPair { action, anchor } => format!("{} + {}", action.display(), anchor.display()),
+            Input::PlyPair { action, anchor } => {
+                format!("{} + {}", action.display(), anchor.display())
+            }
         }
     }
 }
@@ -201,13 +205,18 @@ mod tests {
 
     #[test]
     fn outputs() {
-        assert_eq!(parse(&["e.mcap", "--save", "o.rrd"]).unwrap().output, Output::Save("o.rrd".into()));
+        assert_eq!(
+            parse(&["e.mcap", "--save", "o.rrd"]).unwrap().output,
+            Output::Save("o.rrd".into())
+        );
         assert_eq!(
             parse(&["e.mcap", "--connect"]).unwrap().output,
             Output::Connect(DEFAULT_CONNECT_URL.into())
         );
         assert_eq!(
-            parse(&["e.mcap", "--connect", "rerun+http://h:1/proxy"]).unwrap().output,
+            parse(&["e.mcap", "--connect", "rerun+http://h:1/proxy"])
+                .unwrap()
+                .output,
             Output::Connect("rerun+http://h:1/proxy".into())
         );
         assert_eq!(parse(&["e.mcap", "-o"]).unwrap().output, Output::Stdout);
@@ -218,7 +227,13 @@ mod tests {
     #[test]
     fn inputs_and_checks() {
         let c = parse(&["--action", "a.ply", "--anchor", "b.ply", "--save", "o.rrd"]).unwrap();
-        assert_eq!(c.inputs, vec![Input::PlyPair { action: "a.ply".into(), anchor: "b.ply".into() }]);
+        assert_eq!(
+            c.inputs,
+            vec![Input::PlyPair {
+                action: "a.ply".into(),
+                anchor: "b.ply".into()
+            }]
+        );
         assert!(parse(&["--action", "a.ply", "--save", "o.rrd"]).is_err());
         assert!(parse(&["--save", "o.rrd"]).is_err());
         assert!(parse(&["e.mcap", "--samples", "0"]).is_err());

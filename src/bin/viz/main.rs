@@ -1,8 +1,96 @@
-//! `viz EPISODE… --save out.rrd` (viz issue): thin; argument parsing in `args.rs`.
+//! `viz EPISODE… --save out.rrd`: run the model on episodes and write a Rerun recording of the
+//! prior p(z|X), the latent samples, distance features and predicted placements with the
+//! oracle's verdicts; optionally the JSON report. Thin: arguments in `args.rs`, the threaded run
+//! in `pipeline.rs`, the model/reader/oracle wiring in `stages.rs`, everything else in
+//! `taxposed::viz`.
 
+mod args;
+mod pipeline;
+mod stages;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use std::io::Write as _;
 use std::process::ExitCode;
+use std::time::Instant;
+use taxposed::viz::report::{Report, FORMAT};
+use taxposed::viz::{Output, Recording};
 
 fn main() -> ExitCode {
-    eprintln!("viz: not implemented yet");
-    ExitCode::FAILURE
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("viz: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> Result<ExitCode> {
+    let start = Instant::now();
+    let config = args::Args::parse().resolve()?;
+
+    let t = Instant::now();
+    let stages = stages::RealStages::new(&config)?;
+    let model_load_ms = t.elapsed().as_secs_f64() * 1e3;
+
+    let recording_name = match config.inputs.as_slice() {
+        [one] => one.describe(),
+        many => format!("{} episodes", many.len()),
+    };
+    let recording = Recording::open(&config.output, &recording_name)?;
+    let result = pipeline::run(&stages, &config.inputs, &recording, config.samples)?;
+
+    let wrote_any = !result.episodes.is_empty();
+    if wrote_any {
+        recording.send_blueprint(&pipeline::layout(config.samples, result.has_demo))?;
+        if let Some(path) = recording.finish()? {
+            eprintln!(
+                "viz: wrote {} ({} episodes)",
+                path.display(),
+                result.episodes.len()
+            );
+        }
+    } else {
+        // Nothing to show: drop the recording unfinished, so no file appears at --save.
+        drop(recording);
+        eprintln!("viz: no episode could be read; nothing written");
+    }
+
+    if let Some(path) = &config.report {
+        let mut timing = result.timing;
+        timing.model_load = model_load_ms;
+        timing.total = start.elapsed().as_secs_f64() * 1e3;
+        let report = Report {
+            format: FORMAT,
+            model: stages.model_info(),
+            seed: config.seed,
+            episodes: result.episodes,
+            errors: result.errors.clone(),
+            timing_ms: timing,
+        };
+        write_atomic(path, report.to_json().as_bytes())
+            .with_context(|| format!("writing the report {}", path.display()))?;
+    }
+    if matches!(config.output, Output::Stdout) {
+        std::io::stdout().flush().ok();
+    }
+    Ok(if result.errors.is_empty() && wrote_any {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// Write `bytes` to `path` through a temporary file in the same directory and a rename.
+fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    tmp.write_all(bytes)?;
+    tmp.as_file().sync_all().ok();
+    tmp.persist(path)?;
+    Ok(())
 }

@@ -71,7 +71,12 @@ fn report_error(errors: &mut Vec<InputError>, input: &Input, e: &anyhow::Error) 
 }
 
 /// Run every input through the stages into `recording` (K = `samples`).
-pub fn run(stages: &dyn Stages, inputs: &[Input], recording: &Recording, samples: usize) -> Result<RunResult> {
+pub fn run(
+    stages: &dyn Stages,
+    inputs: &[Input],
+    recording: &Recording,
+    samples: usize,
+) -> Result<RunResult> {
     let (load_tx, load_rx) = bounded::<Loaded>(2);
     let (log_tx, log_rx) = bounded::<ToLog>(2);
     let stream = recording.stream();
@@ -95,39 +100,60 @@ pub fn run(stages: &dyn Stages, inputs: &[Input], recording: &Recording, samples
         });
 
         // Logger: logs in arrival order, which is input order (one loader, one model stage).
-        let logger = scope.spawn(move || -> Result<(Vec<EpisodeReport>, Timing, bool, Vec<InputError>)> {
-            let mut reports = Vec::new();
-            let mut timing = Timing::default();
-            let mut has_demo = false;
-            let mut errors = Vec::new();
-            let mut logged = 0usize;
-            for item in log_rx {
-                let t = Instant::now();
-                let analysis = EpisodeAnalysis::new(&item.episode, &item.predicted.prediction, &item.predicted.verdicts);
-                if let Err(e) = log_episode(stream, logged, &item.episode, &item.predicted.prediction, &analysis) {
-                    let e = anyhow::Error::from(e).context(format!("episode {}", item.index));
-                    report_error(&mut errors, &Input::Episode(item.episode.source.clone()), &e);
-                    continue;
+        let logger = scope.spawn(
+            move || -> Result<(Vec<EpisodeReport>, Timing, bool, Vec<InputError>)> {
+                let mut reports = Vec::new();
+                let mut timing = Timing::default();
+                let mut has_demo = false;
+                let mut errors = Vec::new();
+                let mut logged = 0usize;
+                for item in log_rx {
+                    let t = Instant::now();
+                    let analysis = EpisodeAnalysis::new(
+                        &item.episode,
+                        &item.predicted.prediction,
+                        &item.predicted.verdicts,
+                    );
+                    if let Err(e) = log_episode(
+                        stream,
+                        logged,
+                        &item.episode,
+                        &item.predicted.prediction,
+                        &analysis,
+                    ) {
+                        let e = anyhow::Error::from(e).context(format!("episode {}", item.index));
+                        report_error(
+                            &mut errors,
+                            &Input::Episode(item.episode.source.clone()),
+                            &e,
+                        );
+                        continue;
+                    }
+                    logged += 1;
+                    has_demo |= item.predicted.prediction.posterior.is_some();
+                    let pt = item.predicted.prediction.timing;
+                    let mut et = Timing {
+                        model_load: 0.0,
+                        load: item.load_ms,
+                        prepare: pt.prepare_ms,
+                        prior: pt.prior_ms,
+                        decode: pt.decode_ms,
+                        oracle: item.predicted.oracle_ms,
+                        log: ms(t),
+                        total: 0.0,
+                    };
+                    et.total = et.load + et.prepare + et.prior + et.decode + et.oracle + et.log;
+                    timing.add(&et);
+                    reports.push(EpisodeReport::new(
+                        &item.episode,
+                        &item.predicted.prediction,
+                        &analysis,
+                        et,
+                    ));
                 }
-                logged += 1;
-                has_demo |= item.predicted.prediction.posterior.is_some();
-                let pt = item.predicted.prediction.timing;
-                let mut et = Timing {
-                    model_load: 0.0,
-                    load: item.load_ms,
-                    prepare: pt.prepare_ms,
-                    prior: pt.prior_ms,
-                    decode: pt.decode_ms,
-                    oracle: item.predicted.oracle_ms,
-                    log: ms(t),
-                    total: 0.0,
-                };
-                et.total = et.load + et.prepare + et.prior + et.decode + et.oracle + et.log;
-                timing.add(&et);
-                reports.push(EpisodeReport::new(&item.episode, &item.predicted.prediction, &analysis, et));
-            }
-            Ok((reports, timing, has_demo, errors))
-        });
+                Ok((reports, timing, has_demo, errors))
+            },
+        );
 
         // Model stage, on this thread.
         let mut errors = Vec::new();

@@ -34,7 +34,8 @@ impl RealStages {
                 p
             }
         };
-        let predictor = Predictor::load(&path).with_context(|| format!("loading weights {}", path.display()))?;
+        let predictor = Predictor::load(&path)
+            .with_context(|| format!("loading weights {}", path.display()))?;
         Ok(Self {
             predictor,
             read: ReadOptions {
@@ -71,6 +72,35 @@ pub fn verdict(o: &Outcome) -> Verdict {
     }
 }
 
+/// The oracle on every sample, the samples split over the available cores (each check is
+/// independent and deterministic, so the result does not depend on the split).
+fn judge_all(oracle: &Oracle, samples: &[taxposed::infer::Sample]) -> Vec<Option<Verdict>> {
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .clamp(1, samples.len().max(1));
+    let per = samples.len().div_ceil(threads).max(1);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = samples
+            .chunks(per)
+            .map(|chunk| {
+                let handle = scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|s| Some(verdict(&oracle.check(&s.transform))))
+                        .collect::<Vec<_>>()
+                });
+                (chunk.len(), handle)
+            })
+            .collect();
+        // A check that panicked leaves its samples unjudged rather than shifting the others.
+        handles
+            .into_iter()
+            .flat_map(|(n, h)| h.join().unwrap_or_else(|_| vec![None; n]))
+            .collect()
+    })
+}
+
 impl Stages for RealStages {
     fn load(&self, input: &Input) -> Result<Episode> {
         Ok(match input {
@@ -85,20 +115,20 @@ impl Stages for RealStages {
             .predict(&episode.observation, self.samples, self.seed)
             .context("model")?;
         if let Some(demo) = &episode.demo {
-            prediction.posterior = Some(self.predictor.posterior(demo).context("posterior q(z|Y)")?);
+            prediction.posterior =
+                Some(self.predictor.posterior(demo).context("posterior q(z|Y)")?);
         }
         let t = Instant::now();
         let verdicts = if episode.meshes.action.is_empty() || episode.meshes.anchor.is_empty() {
             Vec::new()
         } else {
             match Oracle::new(&episode.meshes.action, &episode.meshes.anchor) {
-                Ok(oracle) => prediction
-                    .samples
-                    .iter()
-                    .map(|s| Some(verdict(&oracle.check(&s.transform))))
-                    .collect(),
+                Ok(oracle) => judge_all(&oracle, &prediction.samples),
                 Err(e) => {
-                    eprintln!("viz: warning: {}: no oracle ({e}); placements not judged", episode.source.display());
+                    eprintln!(
+                        "viz: warning: {}: no oracle ({e}); placements not judged",
+                        episode.source.display()
+                    );
                     Vec::new()
                 }
             }
