@@ -93,8 +93,11 @@ impl LogScale {
 
     /// `v` mapped to [0, 1]. When all values are equal (e.g. a uniform prior), every value maps to 1.
     pub fn normalize(&self, v: f32) -> f32 {
-        if !(self.max > 0.0) || !v.is_finite() || v <= 0.0 {
-            return if self.max > 0.0 { 0.0 } else { 1.0 };
+        if self.max <= 0.0 || self.max.is_nan() {
+            return 1.0;
+        }
+        if !v.is_finite() || v <= 0.0 {
+            return 0.0;
         }
         (1.0 + (v / self.max).log10() / self.decades).clamp(0.0, 1.0)
     }

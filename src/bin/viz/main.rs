@@ -20,7 +20,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("viz: error: {e:#}");
+            eprintln!("viz: error: {}", one_line(&e));
             ExitCode::from(2)
         }
     }
@@ -93,4 +93,21 @@ fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     tmp.as_file().sync_all().ok();
     tmp.persist(path)?;
     Ok(())
+}
+
+/// The error and its causes on one line, each cause only where its text is not already there
+/// (library errors often repeat their source in their own message).
+pub fn one_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
 }

@@ -62,7 +62,7 @@ fn ms(t: Instant) -> f64 {
 }
 
 fn report_error(errors: &mut Vec<InputError>, input: &Input, e: &anyhow::Error) {
-    let line = format!("{e:#}");
+    let line = crate::one_line(e);
     eprintln!("viz: skipped {}: {line}", input.describe());
     errors.push(InputError {
         source: input.describe(),
