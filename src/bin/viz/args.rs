@@ -12,7 +12,7 @@ use taxposed::viz::Output;
 /// the prior p(z|X), latent samples, distance features and predicted placements, with why
 /// each placement failed.
 #[derive(Debug, Parser)]
-#[command(name = "viz", version, about, long_about = None)]
+#[command(name = "viz", version)]
 #[command(
     after_help = "Examples:\n  viz recordings/2racks.mcap --save out.rrd\n  \
 viz recordings/*.mcap --save all.rrd --report report.json\n  \
