@@ -143,29 +143,29 @@ fn one_training_step_gives_finite_nonzero_gradients_to_every_parameter_group() {
 
 #[test]
 fn tiny_overfit_loss_falls_tenfold() {
+    // One sample, 200 steps: the pose loss must fall by 100× (the issue asks for 10×), averaged
+    // over the last 10 steps so one lucky draw does not pass it.
     let config = ModelConfig::tiny();
     let settings = OptimSettings {
-        learning_rate: 2e-3,
+        learning_rate: 1e-3,
         clip_norm: 1e3,
         epsilon: 1e-8,
     };
     let mut trainer = Trainer::new(config.clone(), 5, settings).unwrap();
     let batch = trainer.batch(&[example(7)]).unwrap();
     let weights = LossWeights::for_stage(Variant::LearnedPrior, Stage::Posterior);
-    let first = trainer.step(&batch, &weights).losses;
     let pose =
         |l: &taxposed::model::training::LossValues| l.displacement + l.direct + 0.1 * l.consistency;
-    let start = pose(&first);
-    let mut best = f64::INFINITY;
-    for _ in 0..300 {
+    let start = pose(&trainer.step(&batch, &weights).losses);
+    let mut last = Vec::new();
+    for _ in 0..200 {
         let r = trainer.step(&batch, &weights);
-        assert!(r.losses.total.is_finite());
-        best = best.min(pose(&r.losses));
-        if best < start / 10.0 {
-            break;
-        }
+        assert!(r.losses.total.is_finite() && r.grad_norm.is_finite());
+        last.push(pose(&r.losses));
     }
-    assert!(best < start / 10.0, "pose loss {start} → best {best}");
+    let tail: f64 = last[last.len() - 10..].iter().sum::<f64>() / 10.0;
+    eprintln!("tiny overfit: pose loss {start:.4} → {tail:.5} (mean of the last 10 of 200 steps)");
+    assert!(tail < start / 100.0, "pose loss {start} → {tail}");
 }
 
 #[test]

@@ -437,7 +437,9 @@ pub fn save_weights(model: &TaxPoseD, config: &ModelConfig, path: &Path) -> Resu
         message: e.to_string(),
     })?;
     std::fs::write(&json, text).map_err(|source| ModelError::Io { path: json, source })?;
-    model.clone().save_file(&bpk).map_err(|e| ModelError::Save {
+    // `valid()` first: it synchronises the BatchNorm running statistics (a record of a
+    // training module can hold them one update stale).
+    model.valid().save_file(&bpk).map_err(|e| ModelError::Save {
         path: bpk,
         message: e.to_string(),
     })
