@@ -22,6 +22,11 @@ use taxposed::model::training::{LossWeights, OptimSettings, Stage, Trainer, Trai
 use taxposed::model::ModelConfig;
 
 fn config(name: &str) -> ModelConfig {
+    // A JSON file in TAXPOSED_BENCH_CONFIG overrides the preset (for choosing sizes).
+    if let Ok(path) = std::env::var("TAXPOSED_BENCH_CONFIG") {
+        let text = std::fs::read_to_string(&path).expect("TAXPOSED_BENCH_CONFIG readable");
+        return serde_json::from_str(&text).expect("TAXPOSED_BENCH_CONFIG is a ModelConfig");
+    }
     match name {
         "paper" => ModelConfig::paper(),
         "tiny" => ModelConfig::tiny(),
@@ -82,17 +87,17 @@ fn time_runs(warmup: usize, runs: usize, mut f: impl FnMut()) -> (f64, f64) {
     (median(times), min)
 }
 
-fn runs_for(cfg: &ModelConfig) -> (usize, usize) {
-    if cfg.name == "paper" {
-        (1, 3)
-    } else {
-        (2, 7)
+fn runs_for(cfg: &ModelConfig, case: &str) -> (usize, usize) {
+    match (cfg.name.as_str(), case) {
+        ("paper", "train") => (1, 2),
+        ("paper", _) => (1, 3),
+        _ => (2, 7),
     }
 }
 
 fn case(name: &str, cfg_name: &str, arg: usize) {
     let cfg = config(cfg_name);
-    let (warm, runs) = runs_for(&cfg);
+    let (warm, runs) = runs_for(&cfg, name);
     let (med, min, extra) = match name {
         "infer" => {
             let p = Predictor::from_config(&cfg, 0);

@@ -82,17 +82,22 @@ pub struct ModelConfig {
 }
 
 impl ModelConfig {
-    /// The CPU default (`cpu-small`), chosen by measurement on 2 cores (see the model
-    /// benchmark): 256 points per object, width 128, k 16, ff 256, 4 heads.
+    /// The CPU default (`cpu-small`), chosen by measurement on this project's 2-core machine
+    /// (`cargo bench --bench model`): 192 points per object, width 128, k 12, edge convolutions
+    /// 32/32/64/128, ff 256, 4 heads. The DGCNN edge tensors `[B, N, k, C]` dominate the cost,
+    /// so points, k and edge channels were cut (the paper's edge channels cost 3.7× more at
+    /// K = 16); the width matters little. One training step (batch 8, encoder + prior +
+    /// decoder) took 1.4–2.1 s and K = 16 inference 0.35–0.55 s on a loaded machine, so a few
+    /// thousand steps fit in one to two hours.
     pub fn cpu_default() -> Self {
         Self {
             name: "cpu-small".into(),
             variant: Variant::LearnedPrior,
-            points_action: 256,
-            points_anchor: 256,
+            points_action: 192,
+            points_anchor: 192,
             width: 128,
-            edge_channels: vec![64, 64, 128, 256],
-            k: 16,
+            edge_channels: vec![32, 32, 64, 128],
+            k: 12,
             heads: 4,
             ff: 256,
             head_hidden: vec![256, 128, 64],
