@@ -54,6 +54,8 @@ fn main() {
     ];
     let mut rows: Vec<Row> = kinds.iter().map(|_| Row::new()).collect();
     let mut check_ms: Vec<f64> = Vec::new();
+    let mut kind_ms: Vec<Vec<f64>> = kinds.iter().map(|_| Vec::new()).collect();
+    let mut gt_moved_m: Vec<f64> = Vec::new();
     let mut build_ms: Vec<f64> = Vec::new();
     for s in 0..scenes {
         let racks = if fixed_racks > 0 {
@@ -110,8 +112,18 @@ fn main() {
             );
             for (k, world_from_mug) in [placed, moved, turned, random_pose].iter().enumerate() {
                 let t = Instant::now();
-                let outcome = oracle.check(&(world_from_mug * observed.inverse()));
-                check_ms.push(t.elapsed().as_secs_f64() * 1e3);
+                let (outcome, end) =
+                    oracle.check_with_end_pose(&(world_from_mug * observed.inverse()));
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                check_ms.push(ms);
+                kind_ms[k].push(ms);
+                if k == 0 {
+                    if let Some(end) = end {
+                        let start = world_from_mug * scene.mug.center_of_mass_m;
+                        let stop = end * observed * scene.mug.center_of_mass_m;
+                        gt_moved_m.push((stop - start).norm());
+                    }
+                }
                 let row = &mut rows[k];
                 row.total += 1;
                 if outcome.success {
@@ -152,6 +164,15 @@ fn main() {
     };
     let (mean, median, p95, max) = stats(&mut check_ms);
     println!("oracle check: mean {mean:.1} ms, median {median:.1} ms, p95 {p95:.1} ms, max {max:.1} ms (one core)");
+    for (kind, v) in kinds.iter().zip(kind_ms.iter_mut()) {
+        let (mean, median, p95, max) = stats(v);
+        println!("  {kind:<30} mean {mean:.1} ms, median {median:.1} ms, p95 {p95:.1} ms, max {max:.1} ms");
+    }
+    let (mean, median, p95, max) = stats(&mut gt_moved_m);
+    println!(
+        "ground truth: the mug's centre of mass moved mean {:.1} mm, median {:.1} mm, p95 {:.1} mm, max {:.1} mm while settling",
+        mean * 1e3, median * 1e3, p95 * 1e3, max * 1e3
+    );
     let (mean, median, p95, max) = stats(&mut build_ms);
     println!(
         "oracle build: mean {mean:.1} ms, median {median:.1} ms, p95 {p95:.1} ms, max {max:.1} ms"

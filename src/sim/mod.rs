@@ -18,6 +18,7 @@ pub mod episode_gen;
 pub mod glam_convert;
 pub mod mug;
 pub mod oracle;
+pub mod penetration;
 pub mod rack;
 pub mod scene;
 pub mod surface_mesh;

@@ -8,18 +8,18 @@
 //! Everything is built from the episode's meshes (world frame, observation pose), so the oracle
 //! works on any episode with meshes, not only on generated ones:
 //! - the mug (action meshes): its connected components; the largest by area is the body, the
-//!   others are handles. Physics uses convex pieces ([`super::convex_parts`]); penetration and
-//!   ray casts use the exact triangles.
+//!   others are handles. Physics uses convex pieces ([`super::convex_parts`]); ray casts use
+//!   the exact triangles, penetration dense samples of them ([`super::penetration`]).
 //! - the racks (anchor meshes, one part per rack): each connected component's convex hull (exact
 //!   for our racks). A component whose top is below [`FLOOR_LIKE_TOP_M`] (a base plate) counts
 //!   as floor; an elongated one (length ≥ 2.5 × width) is a peg candidate.
 //!
 //! Failure reasons:
 //! - `collision`: initial penetration into a rack deeper than [`PENETRATION_TOLERANCE_M`].
-//! - `fell`: a peg went through the handle at the start, yet the mug ended off the racks or on
-//!   the table / a base plate.
-//! - `missed_peg`: no peg went through the handle at the start and the mug ended off the racks
-//!   or on the table / a base plate.
+//! - `missed_peg`: the mug started within [`NEAR_PEG_M`] of a peg (or post) without a peg
+//!   through its handle, and ended off the racks or on the table / a base plate.
+//! - `fell`: any other drop that ends off the racks or on the table / a base plate (released
+//!   away from the pegs, or on a peg and still fell).
 //! - `wrong_orientation`: the mug rests on a rack but no peg goes through its handle.
 //!
 //! Deterministic: the same meshes and pose give the same outcome (single-threaded rapier).
@@ -32,7 +32,8 @@ use parry3d::shape::{Shape, SharedShape, TriMesh};
 use rapier3d::prelude::{ColliderBuilder, PhysicsWorld, RigidBodyBuilder};
 
 use super::convex_parts::{convex_hull_if_convex, convex_parts};
-use super::glam_convert::{pose_from_iso, vec_from_point};
+use super::glam_convert::{iso_from_pose, pose_from_iso, vec_from_point};
+use super::penetration::{max_depth, surface_samples, ConvexPlanes};
 use super::surface_mesh::{connected_components, SurfaceMesh};
 use super::SimError;
 use crate::episode::Mesh;
@@ -44,15 +45,25 @@ pub const FLOOR_LIKE_TOP_M: f32 = 0.05;
 /// Simulated time, seconds.
 pub const SIM_DURATION_S: f32 = 2.0;
 /// Physics time step, seconds.
-pub const SIM_DT_S: f32 = 1.0 / 120.0;
+pub const SIM_DT_S: f32 = 1.0 / 60.0;
 /// Linear and angular damping of the mug (as NDF's PyBullet eval).
 pub const MUG_DAMPING: f32 = 5.0;
 /// Friction coefficient of mug and racks.
 pub const FRICTION: f32 = 0.5;
+/// The drop ends early once the mug moves slower than this (m/s) …
+const REST_SPEED_M_S: f32 = 0.004;
+/// … and turns slower than this (rad/s) …
+const REST_SPIN_RAD_S: f32 = 0.04;
+/// … for this long (s).
+const REST_TIME_S: f32 = 0.15;
 /// Voxel size of the mug's convex pieces, metres.
 const MUG_PIECE_CELL_M: f64 = 0.0125;
 /// Inward thickening of the mug's surface pieces, metres.
 const MUG_PIECE_THICKNESS_M: f64 = 0.0012;
+/// A mug this close to a peg (metres) that falls "missed the peg"; farther away it "fell".
+pub const NEAR_PEG_M: f32 = 0.02;
+/// Barycentric steps per triangle edge for the penetration samples.
+pub(crate) const PENETRATION_SAMPLE_DIVISIONS: usize = 4;
 /// Rays per probe point in the peg-through-handle test.
 const THREAD_RAYS: usize = 12;
 /// Spacing of probe points along a peg, metres.
@@ -70,9 +81,10 @@ pub enum Failure {
         /// Penetration depth, metres.
         depth_m: f32,
     },
-    /// It was on a peg but ended on the table or off the racks.
+    /// Ended on the table or off the racks, released away from the pegs (or on a peg and still
+    /// fell).
     Fell,
-    /// No peg went through the handle; the mug ended on the table or off the racks.
+    /// Released near a peg but not around it; ended on the table or off the racks.
     MissedPeg,
     /// It rests on a rack, but not by its handle.
     WrongOrientation,
@@ -96,8 +108,8 @@ impl std::fmt::Display for Failure {
             Self::Collision { depth_m } => {
                 write!(f, "collision: {:.1} mm into a rack", depth_m * 1000.0)
             }
-            Self::Fell => write!(f, "fell: was on a peg but ended off the rack"),
-            Self::MissedPeg => write!(f, "missed_peg: no peg through the handle, the mug fell"),
+            Self::Fell => write!(f, "fell: the mug dropped off the racks"),
+            Self::MissedPeg => write!(f, "missed_peg: near a peg but not around it, the mug fell"),
             Self::WrongOrientation => {
                 write!(
                     f,
@@ -158,6 +170,10 @@ pub struct Oracle {
     mug_shape: SharedShape,
     mug_has_handle: bool,
     anchor: Vec<AnchorHull>,
+    /// The anchor hulls as face planes, parallel to `anchor` (for penetration depth).
+    anchor_solids: Vec<ConvexPlanes>,
+    /// Dense samples of the mug's surface, observation frame (for penetration depth).
+    mug_samples: Vec<Vector>,
     rack_names: Vec<String>,
 }
 
@@ -216,6 +232,7 @@ impl Oracle {
         );
 
         let mut hulls = Vec::new();
+        let mut anchor_solids = Vec::new();
         let mut rack_names = Vec::new();
         for m in anchor {
             check_mesh(m)?;
@@ -231,6 +248,10 @@ impl Oracle {
                         None => continue,
                     },
                 };
+                let Some(solid) = ConvexPlanes::hull_of(&points) else {
+                    continue;
+                };
+                anchor_solids.push(solid);
                 let aabb = Aabb::from_points(points.iter().copied());
                 hulls.push(AnchorHull {
                     floor_like: aabb.maxs.z < FLOOR_LIKE_TOP_M,
@@ -243,9 +264,11 @@ impl Oracle {
         }
         Ok(Self {
             mug_has_handle: mug_surfaces.iter().any(|s| s.is_handle),
+            mug_samples: surface_samples(&mug, PENETRATION_SAMPLE_DIVISIONS),
             mug_surfaces,
             mug_shape,
             anchor: hulls,
+            anchor_solids,
             rack_names,
         })
     }
@@ -253,23 +276,22 @@ impl Oracle {
     /// Deepest initial penetration of the mug (placed by `placed_from_observed`) into any rack
     /// component, metres, and that rack's index.
     fn penetration(&self, pose: &Pose) -> (f32, Option<usize>) {
-        let mut deepest = (0.0f32, None);
-        for surface in &self.mug_surfaces {
-            let mug_aabb = surface.mesh.compute_aabb(pose);
-            for hull in &self.anchor {
-                if !mug_aabb.intersects(&hull.aabb) {
-                    continue;
-                }
-                if let Ok(Some(c)) =
-                    parry3d::query::contact(pose, &surface.mesh, &Pose::IDENTITY, &*hull.shape, 0.0)
-                {
-                    if -c.dist > deepest.0 {
-                        deepest = (-c.dist, Some(hull.rack));
-                    }
-                }
-            }
-        }
-        deepest
+        let (depth, solid) = max_depth(&self.mug_samples, pose, &self.anchor_solids);
+        (depth, solid.map(|i| self.anchor[i].rack))
+    }
+
+    /// Whether the mug at `pose` is within [`NEAR_PEG_M`] of a peg (an elongated rack part).
+    fn near_peg(&self, pose: &Pose) -> bool {
+        self.mug_surfaces.iter().any(|s| {
+            let mug_aabb = s.mesh.compute_aabb(pose).loosened(NEAR_PEG_M);
+            self.anchor.iter().any(|hull| {
+                hull.axis.is_some()
+                    && !hull.floor_like
+                    && mug_aabb.intersects(&hull.aabb)
+                    && parry3d::query::distance(pose, &s.mesh, &Pose::IDENTITY, &*hull.shape)
+                        .is_ok_and(|d| d.distance <= NEAR_PEG_M)
+            })
+        })
     }
 
     /// Whether some peg's axis goes through the mug's handle with the mug at `pose`: at some
@@ -346,10 +368,19 @@ impl Oracle {
 
     /// Checks one placement: the observed mug moved by `placed_from_observed` (world frame).
     pub fn check(&self, placed_from_observed: &Isometry3<f64>) -> Outcome {
+        self.check_with_end_pose(placed_from_observed).0
+    }
+
+    /// [`Oracle::check`], plus where the mug ended after the drop, as `settled_from_observed`
+    /// (maps the observed mug onto its final pose); `None` for a `collision` (not simulated).
+    pub fn check_with_end_pose(
+        &self,
+        placed_from_observed: &Isometry3<f64>,
+    ) -> (Outcome, Option<Isometry3<f64>>) {
         let pose = pose_from_iso(placed_from_observed);
         let (penetration_m, deepest_rack) = self.penetration(&pose);
         if penetration_m > PENETRATION_TOLERANCE_M {
-            return Outcome {
+            let outcome = Outcome {
                 success: false,
                 failure: Some(Failure::Collision {
                     depth_m: penetration_m,
@@ -357,6 +388,7 @@ impl Oracle {
                 penetration_m,
                 touching: deepest_rack.map(|r| self.rack_names[r].clone()),
             };
+            return (outcome, None);
         }
         let threaded_start = self.threaded(&pose);
         let end = self.simulate(&pose);
@@ -368,17 +400,18 @@ impl Oracle {
             } else {
                 None
             }
-        } else if threaded_start {
-            Some(Failure::Fell)
-        } else {
+        } else if !threaded_start && self.near_peg(&pose) {
             Some(Failure::MissedPeg)
+        } else {
+            Some(Failure::Fell)
         };
-        Outcome {
+        let outcome = Outcome {
             success: failure.is_none(),
             failure,
             penetration_m,
             touching,
-        }
+        };
+        (outcome, Some(iso_from_pose(&end.pose)))
     }
 
     /// Drops the mug from `pose` for up to [`SIM_DURATION_S`].
@@ -441,13 +474,22 @@ impl Oracle {
             }
             (rack, on_floor)
         };
+        let mut resting_steps = 0;
         for step in 0..steps {
             world.step();
-            if step % 10 == 9 {
-                let sleeping = world.bodies.get(body).is_none_or(|b| b.is_sleeping());
-                if sleeping || contacts(&world).1 {
-                    break;
-                }
+            let Some(b) = world.bodies.get(body) else {
+                break;
+            };
+            // At rest: slow enough for long enough (after the first instants of the drop).
+            let slow =
+                b.linvel().length() < REST_SPEED_M_S && b.angvel().length() < REST_SPIN_RAD_S;
+            resting_steps = if slow { resting_steps + 1 } else { 0 };
+            let rest_time_s = resting_steps as f32 * SIM_DT_S;
+            if b.is_sleeping() || (step as f32 * SIM_DT_S > 0.25 && rest_time_s >= REST_TIME_S) {
+                break;
+            }
+            if step % 10 == 9 && contacts(&world).1 {
+                break;
             }
         }
         let (rack, on_floor) = contacts(&world);

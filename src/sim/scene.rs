@@ -11,14 +11,16 @@ use rand::Rng;
 
 use super::glam_convert::vec_from_point;
 use super::mug::{Mug, MugParams};
+use super::penetration::{max_depth, surface_samples, ConvexPlanes};
 use super::rack::{Peg, Rack, RackParams};
 use super::surface_mesh::SurfaceMesh;
 use super::SimError;
 
 /// Clearance between the peg and the inside of the handle's bow in a hanging pose, metres.
 pub const HANG_GAP_M: f64 = 0.002;
-/// Where along the peg (fraction of its length beyond the post) a demo hangs the mug.
-pub const HANG_ALONG: (f64, f64) = (0.4, 0.65);
+/// Where along the peg (metres beyond the post's surface) a demo hangs the mug: near the post,
+/// where a mug slid down a rising peg comes to rest.
+pub const HANG_ALONG_M: (f64, f64) = (0.025, 0.06);
 /// Keep-out boxes are padded by this fraction of their size.
 pub const LAYOUT_PADDING: f64 = 0.10;
 /// Most racks a scene may hold.
@@ -119,7 +121,7 @@ fn keep_out(
 /// Draws a rack whose hanging poses don't collide with the rack itself (e.g. a mug on the
 /// upper peg with the lower peg), and the hang positions along its pegs.
 fn draw_rack(rng: &mut impl Rng, mug: &Mug) -> Result<(Rack, Vec<f64>), SimError> {
-    let mug_mesh = parry_mesh(&mug.mesh)?;
+    let samples = surface_samples(&mug.mesh, super::oracle::PENETRATION_SAMPLE_DIVISIONS);
     for _ in 0..50 {
         let mut params = RackParams::sample(rng);
         // Pegs thicker than the handle's opening allows are thinned to fit.
@@ -131,13 +133,23 @@ fn draw_rack(rng: &mut impl Rng, mug: &Mug) -> Result<(Rack, Vec<f64>), SimError
         let along: Vec<f64> = rack
             .pegs
             .iter()
-            .map(|peg| peg.length_m * rng.random_range(HANG_ALONG.0..HANG_ALONG.1))
+            .map(|peg| {
+                rng.random_range(HANG_ALONG_M.0..HANG_ALONG_M.1)
+                    .min(0.6 * peg.length_m)
+            })
             .collect();
-        let hulls = rack_hulls(&rack.mesh);
+        let solids: Vec<ConvexPlanes> = super::surface_mesh::connected_components(&rack.mesh)
+            .iter()
+            .filter_map(|c| {
+                let points: Vec<Vector> = c.vertices_m.iter().map(vec_from_point).collect();
+                ConvexPlanes::hull_of(&points)
+            })
+            .collect();
         let clear = rack.pegs.iter().zip(&along).all(|(peg, a)| {
-            let pose = super::glam_convert::pose_from_iso(&rack_from_mug_hanging(mug, peg, *a));
-            max_depth(&mug_mesh, &pose, &hulls) <= BUILD_PENETRATION_M
-                && lowest_z(mug, &rack_from_mug_hanging(mug, peg, *a)) > 0.03
+            let rack_from_mug = rack_from_mug_hanging(mug, peg, *a);
+            let pose = super::glam_convert::pose_from_iso(&rack_from_mug);
+            max_depth(&samples, &pose, &solids).0 <= BUILD_PENETRATION_M
+                && lowest_z(mug, &rack_from_mug) > 0.03
         });
         if clear {
             return Ok((rack, along));
@@ -163,34 +175,6 @@ pub(crate) fn parry_mesh(mesh: &SurfaceMesh) -> Result<parry3d::shape::TriMesh, 
         mesh.triangles.clone(),
     )
     .map_err(|e| SimError::Mesh(format!("{e:?}")))
-}
-
-/// Convex hulls of the rack's components (same frame).
-fn rack_hulls(mesh: &SurfaceMesh) -> Vec<parry3d::shape::SharedShape> {
-    super::surface_mesh::connected_components(mesh)
-        .iter()
-        .filter_map(|c| {
-            let points: Vec<Vector> = c.vertices_m.iter().map(vec_from_point).collect();
-            parry3d::shape::SharedShape::convex_hull(&points)
-        })
-        .collect()
-}
-
-/// Deepest penetration of `mug` at `pose` into any hull at identity, metres.
-fn max_depth(
-    mug: &parry3d::shape::TriMesh,
-    pose: &parry3d::math::Pose,
-    hulls: &[parry3d::shape::SharedShape],
-) -> f32 {
-    hulls
-        .iter()
-        .filter_map(|h| {
-            parry3d::query::contact(pose, mug, &parry3d::math::Pose::IDENTITY, &**h, 0.0)
-                .ok()
-                .flatten()
-        })
-        .map(|c| -c.dist)
-        .fold(0.0, f32::max)
 }
 
 impl Scene {
