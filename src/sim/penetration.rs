@@ -139,7 +139,7 @@ mod tests {
             Point3::new(0.05, 0.05, 0.004),
         );
         let samples = surface_samples(&plate, 8);
-        let (depth, which) = max_depth(&samples, &Pose::IDENTITY, &[solid.clone()]);
+        let (depth, which) = max_depth(&samples, &Pose::IDENTITY, std::slice::from_ref(&solid));
         assert!(depth > 0.008 && which == Some(0), "{depth}");
         let beside = Pose::translation(0.0, 0.07, 0.0);
         assert_eq!(max_depth(&samples, &beside, &[solid]).0, 0.0);

@@ -1,5 +1,6 @@
 //! `taxposed info | gen | train | eval`: thin; each subcommand lives in its own file.
 
+mod gen;
 mod info;
 
 use std::process::ExitCode;
@@ -18,6 +19,8 @@ struct Cli {
 enum Command {
     /// Print a summary of episode files (MCAP, PLY pairs are not supported here, NPZ).
     Info(info::InfoArgs),
+    /// Generate sim episodes (procedural mugs and racks, demo, targets, meshes) as MCAP files.
+    Gen(gen::GenArgs),
 }
 
 fn main() -> ExitCode {
@@ -34,5 +37,6 @@ fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(args) => info::run(args),
+        Command::Gen(args) => gen::run(args),
     }
 }
