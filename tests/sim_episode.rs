@@ -1,0 +1,90 @@
+//! `episode_for` and `training_sample`: determinism, separate train/test draws, what an episode
+//! holds, and bad input.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use taxposed::episode::EpisodeKind;
+use taxposed::sim::{episode_for, training_sample, SampleOptions, SimError, Split};
+
+#[test]
+fn episodes_are_deterministic_and_splits_differ() {
+    let a = episode_for(2, 9, Split::Test).expect("episode");
+    let b = episode_for(2, 9, Split::Test).expect("episode");
+    assert!(
+        a == b,
+        "same (racks, seed, split) must give the same episode"
+    );
+    let train = episode_for(2, 9, Split::Train).expect("episode");
+    assert_ne!(
+        a.meshes.action[0].vertices_m, train.meshes.action[0].vertices_m,
+        "train and test draw different mugs for the same seed"
+    );
+    assert_eq!(a.name, "2racks-test-0009");
+    assert_eq!(train.name, "2racks-0009");
+}
+
+#[test]
+fn an_episode_holds_x_y_targets_and_meshes() {
+    for racks in [1, 3, 4] {
+        let e = episode_for(racks, 1, Split::Test).expect("episode");
+        assert_eq!(e.kind, EpisodeKind::Sim);
+        assert_eq!(e.task, "mug_on_rack");
+        assert_eq!(e.meshes.anchor.len(), racks);
+        assert_eq!(e.meshes.action.len(), 1);
+        assert!(e.meshes.action[0].triangles.len() <= 2200);
+        // One target per peg, every rack has one or two.
+        assert!(e.targets.len() >= racks && e.targets.len() <= 2 * racks);
+        for i in 0..racks {
+            assert!(e.targets.iter().any(|t| t.name == format!("rack{i}/peg0")));
+        }
+        let demo = e.demo.as_ref().expect("demo");
+        assert_eq!(e.observation.action.len(), 1500);
+        assert_eq!(demo.anchor.len(), 2000);
+        // The observed mug is above the table (1 mm noise).
+        assert!(e.observation.action.points_m.iter().all(|p| p.z > -0.004));
+        // Nothing seen below the table.
+        assert!(e.observation.anchor.points_m.iter().all(|p| p.z > -0.004));
+        // Anchor points lie within the racks' meshes' bounds.
+        let (lo, hi) = e.meshes.anchor.iter().flat_map(|m| &m.vertices_m).fold(
+            ([f32::MAX; 3], [f32::MIN; 3]),
+            |(mut lo, mut hi), p| {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
+                (lo, hi)
+            },
+        );
+        assert!(e
+            .observation
+            .anchor
+            .points_m
+            .iter()
+            .all(|p| { (0..3).all(|k| p[k] > lo[k] - 0.005 && p[k] < hi[k] + 0.005) }));
+    }
+}
+
+#[test]
+fn bad_rack_counts_are_errors() {
+    assert!(matches!(
+        episode_for(0, 1, Split::Test),
+        Err(SimError::InvalidParameter(_))
+    ));
+    let err = episode_for(99, 1, Split::Train).expect_err("too many racks");
+    assert!(err.to_string().contains("racks must be"), "{err}");
+}
+
+#[test]
+fn training_samples_clamp_out_of_range_options() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let opts = SampleOptions {
+        racks: 0,
+        points_action: 0,
+        points_anchor: 64,
+        augment: false,
+    };
+    let s = training_sample(&mut rng, &opts);
+    assert_eq!(s.observation.action.len(), 1);
+    assert_eq!(s.observation.anchor.len(), 64);
+    assert!(!s.targets.is_empty() && s.targets.len() <= 2);
+}
