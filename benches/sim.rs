@@ -43,6 +43,7 @@ fn main() {
             .unwrap_or(default)
     };
     let scenes = get("--scenes", 200) as usize;
+    println!("sim bench, built from {}", env!("CARGO_MANIFEST_DIR"));
     let fixed_racks = get("--racks", 0) as usize;
     let seed = get("--seed", 0);
 

@@ -566,3 +566,13 @@ fn elongated_axis(points: &[Vector]) -> Option<(Vector, Vector)> {
     }
     Some((mean + axis * lo, mean + axis * hi))
 }
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn oracle_is_shareable_across_threads() {
+        fn assert_send_sync<T: Send + Sync>() {}
+        assert_send_sync::<super::Oracle>();
+        assert_send_sync::<super::Outcome>();
+    }
+}
