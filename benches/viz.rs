@@ -42,6 +42,14 @@ struct Run {
     peak_rss_kb: Option<u64>,
 }
 
+/// The binary: `VIZ_BIN` if set (the shared target directory may be rebuilt by others while a
+/// bench runs), else the one cargo built for this bench.
+fn viz_bin() -> PathBuf {
+    std::env::var_os("VIZ_BIN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_viz")))
+}
+
 fn run_viz(args: &[&std::ffi::OsStr]) -> Run {
     let have_time = Path::new("/usr/bin/time").exists();
     let rss_file = std::env::temp_dir().join(format!("viz-bench-rss-{}", std::process::id()));
@@ -54,7 +62,7 @@ fn run_viz(args: &[&std::ffi::OsStr]) -> Run {
             .arg(env!("CARGO_BIN_EXE_viz"));
         c
     } else {
-        Command::new(env!("CARGO_BIN_EXE_viz"))
+        Command::new(viz_bin())
     };
     cmd.args(args);
     let t = Instant::now();
@@ -62,6 +70,7 @@ fn run_viz(args: &[&std::ffi::OsStr]) -> Run {
     let wall_s = t.elapsed().as_secs_f64();
     if !out.status.success() {
         eprintln!("viz failed: {}", String::from_utf8_lossy(&out.stderr));
+        std::process::exit(1);
     }
     let peak_rss_kb = std::fs::read_to_string(&rss_file)
         .ok()
