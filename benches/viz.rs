@@ -59,7 +59,7 @@ fn run_viz(args: &[&std::ffi::OsStr]) -> Run {
             .arg("%M")
             .arg("-o")
             .arg(&rss_file)
-            .arg(env!("CARGO_BIN_EXE_viz"));
+            .arg(viz_bin());
         c
     } else {
         Command::new(viz_bin())
