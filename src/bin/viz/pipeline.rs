@@ -1,5 +1,6 @@
-//! The run over several episodes: a loader thread reads files, the calling thread runs the model
-//! and the oracle, a logger thread writes the recording; bounded channels let the three overlap.
+//! The run over several episodes: a loader thread reads files, the calling thread runs the model,
+//! a logger thread runs the oracle and writes the recording; bounded channels let the three
+//! overlap (episode i is judged and logged while episode i + 1 is decoded).
 //! Episodes are logged in input order (the `episode` timeline), so the recording does not depend
 //! on thread timing. A bad input is reported on stderr, recorded in the report's `errors`, and
 //! skipped.
@@ -27,8 +28,11 @@ pub struct Predicted {
 pub trait Stages: Sync {
     /// Read one input.
     fn load(&self, input: &Input) -> Result<Episode>;
-    /// Predict and judge one episode (runs on the calling thread).
+    /// Predict one episode (runs on the calling thread); `verdicts` left empty.
     fn predict(&self, episode: &Episode) -> Result<Predicted>;
+    /// Judge the placements of one prediction (runs on the logger thread): fills `verdicts`
+    /// and `oracle_ms`.
+    fn judge(&self, episode: &Episode, predicted: &mut Predicted);
 }
 
 /// The outcome of a run.
@@ -99,7 +103,7 @@ pub fn run(
             }
         });
 
-        // Logger: logs in arrival order, which is input order (one loader, one model stage).
+        // Oracle + logger: in arrival order, which is input order (one loader, one model stage).
         let logger = scope.spawn(
             move || -> Result<(Vec<EpisodeReport>, Timing, bool, Vec<InputError>)> {
                 let mut reports = Vec::new();
@@ -107,7 +111,8 @@ pub fn run(
                 let mut has_demo = false;
                 let mut errors = Vec::new();
                 let mut logged = 0usize;
-                for item in log_rx {
+                for mut item in log_rx {
+                    stages.judge(&item.episode, &mut item.predicted);
                     let t = Instant::now();
                     let analysis = EpisodeAnalysis::new(
                         &item.episode,

@@ -118,12 +118,21 @@ impl Stages for RealStages {
             prediction.posterior =
                 Some(self.predictor.posterior(demo).context("posterior q(z|Y)")?);
         }
+        Ok(Predicted {
+            prediction,
+            verdicts: Vec::new(),
+            oracle_ms: 0.0,
+        })
+    }
+
+    fn judge(&self, episode: &Episode, predicted: &mut Predicted) {
         let t = Instant::now();
-        let verdicts = if episode.meshes.action.is_empty() || episode.meshes.anchor.is_empty() {
+        predicted.verdicts = if episode.meshes.action.is_empty() || episode.meshes.anchor.is_empty()
+        {
             Vec::new()
         } else {
             match Oracle::new(&episode.meshes.action, &episode.meshes.anchor) {
-                Ok(oracle) => judge_all(&oracle, &prediction.samples),
+                Ok(oracle) => judge_all(&oracle, &predicted.prediction.samples),
                 Err(e) => {
                     eprintln!(
                         "viz: warning: {}: no oracle ({e}); placements not judged",
@@ -133,10 +142,6 @@ impl Stages for RealStages {
                 }
             }
         };
-        Ok(Predicted {
-            prediction,
-            verdicts,
-            oracle_ms: t.elapsed().as_secs_f64() * 1e3,
-        })
+        predicted.oracle_ms = t.elapsed().as_secs_f64() * 1e3;
     }
 }
