@@ -130,6 +130,10 @@ fn round_trip_with_demo() {
     write_mcap(&path, &ep).unwrap();
     let back = read_episode(&path, &ReadOptions::default()).unwrap();
     assert_same(&back, &ep);
+    // For checking with other readers (Python's mcap, Foxglove): keep a copy where asked.
+    if let Some(keep) = std::env::var_os("TAXPOSED_KEEP_WRITTEN_MCAP") {
+        std::fs::copy(&path, keep).unwrap();
+    }
     // --at before the demo's log time (1 s) picks the observation; at 1 s it picks the demo.
     let at = |s| {
         read_episode(

@@ -74,6 +74,12 @@ fn stream_records(bytes: &[u8]) -> Streamed {
     while let Some(event) = reader.next_event() {
         match event {
             Ok(LinearReadEvent::ReadRequest(need)) => {
+                // The reader wants more bytes than the file has (or none, which would not make
+                // progress): the file ends inside a record.
+                if rest.is_empty() || need == 0 {
+                    out.stopped_by = Some("the file ends in the middle of a record".into());
+                    break;
+                }
                 let n = need.min(rest.len());
                 reader.insert(n).copy_from_slice(&rest[..n]);
                 reader.notify_read(n);
@@ -136,6 +142,85 @@ fn stream_records(bytes: &[u8]) -> Streamed {
         }
     }
     out
+}
+
+/// Checks every chunk's compressed data before the mcap crate streams it: mcap 0.25 loops
+/// forever on a zstd/lz4 chunk whose declared uncompressed size is larger than its data. Returns
+/// the byte offset of the first chunk that does not decompress to its declared size (the stream
+/// is then cut there), with the reason.
+fn first_bad_chunk(bytes: &[u8]) -> Option<(usize, String)> {
+    use std::io::Read as _;
+    let u64_at = |b: &[u8], at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(
+            b.get(at..at.checked_add(8)?)?.try_into().ok()?,
+        ))
+    };
+    let mut pos = mcap::MAGIC.len();
+    let mut index = 0usize;
+    while let (Some(&opcode), Some(len)) = (bytes.get(pos), u64_at(bytes, pos + 1)) {
+        let body_start = pos + 9;
+        let Some(body) = usize::try_from(len)
+            .ok()
+            .and_then(|l| body_start.checked_add(l))
+            .and_then(|end| bytes.get(body_start..end))
+        else {
+            return None; // cut inside this record: the stream reports it
+        };
+        if opcode == op::DATA_END || opcode == op::FOOTER {
+            return None;
+        }
+        if opcode == op::CHUNK {
+            index += 1;
+            let bad = |why: String| Some((pos, format!("chunk {index} at byte {pos}: {why}")));
+            // start u64, end u64, uncompressed_size u64, crc u32, compression string, compressed_size u64
+            let Some(declared) = u64_at(body, 16) else {
+                return bad("header cut short".into());
+            };
+            let Some(name_len) = body
+                .get(28..32)
+                .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+            else {
+                return bad("header cut short".into());
+            };
+            let Some(name) = body.get(32..32 + name_len) else {
+                return bad("header cut short".into());
+            };
+            let at = 32 + name_len;
+            let Some(compressed) = u64_at(body, at)
+                .and_then(|c| usize::try_from(c).ok())
+                .and_then(|c| body.get(at + 8..(at + 8).checked_add(c)?))
+            else {
+                return bad("compressed size runs past the chunk".into());
+            };
+            if declared > RECORD_LIMIT_BYTES as u64 {
+                return bad(format!(
+                    "declared uncompressed size {declared} bytes is too large"
+                ));
+            }
+            let limit = declared + 1;
+            let mut out = Vec::new();
+            let result = match name {
+                b"zstd" => zstd::stream::read::Decoder::new(compressed)
+                    .and_then(|d| d.take(limit).read_to_end(&mut out)),
+                b"lz4" => {
+                    lz4::Decoder::new(compressed).and_then(|d| d.take(limit).read_to_end(&mut out))
+                }
+                _ => Ok(0), // uncompressed (or unsupported: the stream reports it)
+            };
+            match result {
+                Err(e) => return bad(format!("does not decompress: {e}")),
+                Ok(n) if !matches!(name, b"zstd" | b"lz4") || n as u64 == declared => {}
+                Ok(n) => {
+                    return bad(format!(
+                        "declares {declared} uncompressed bytes, decompresses to {}{n}",
+                        if n as u64 == limit { "more than " } else { "" }
+                    ))
+                }
+            }
+        }
+        pos = body_start + body.len();
+    }
+    None
 }
 
 /// True when the file ends with a footer record and the closing magic.
@@ -295,7 +380,11 @@ pub fn read_mcap(path: &Path, opts: &ReadOptions) -> Result<Episode, EpisodeErro
 
     // The stream is driven by the mcap crate's state machine; guard against a panic in it so a
     // crafted file becomes an error, never a crash.
-    let streamed = std::panic::catch_unwind(|| stream_records(&bytes)).map_err(|_| {
+    let bad_chunk = first_bad_chunk(&bytes);
+    let readable = bad_chunk
+        .as_ref()
+        .map_or(&bytes[..], |(at, _)| &bytes[..*at]);
+    let mut streamed = std::panic::catch_unwind(|| stream_records(readable)).map_err(|_| {
         EpisodeError::file(
             path,
             EpisodeErrorKind::NotFormat {
@@ -305,6 +394,11 @@ pub fn read_mcap(path: &Path, opts: &ReadOptions) -> Result<Episode, EpisodeErro
         )
     })?;
 
+    if let Some((_, why)) = bad_chunk {
+        if streamed.stopped_by.is_some() || !streamed.data_end {
+            streamed.stopped_by = Some(why);
+        }
+    }
     let complete = has_footer(&bytes);
     let n = streamed.messages.len();
     let mut warnings = Vec::new();
