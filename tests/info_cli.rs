@@ -152,6 +152,11 @@ fn bad_inputs_each_get_one_line_naming_the_file() {
             "60 bytes, need 120",
         ),
         (fixture("bad_json.mcap"), "[/anchor/points]", "malformed"),
+        (
+            fixture("bad_npz_shape.npz"),
+            "",
+            "declares 2399999999999999976 bytes",
+        ),
     ];
     for (path, topic, what) in &cases {
         let out = info(&[path], true);

@@ -59,7 +59,17 @@ pub fn read_episode(path: &Path, opts: &ReadOptions) -> Result<Episode, EpisodeE
         .map(|e| e.to_ascii_lowercase());
     match ext.as_deref() {
         Some("mcap") => mcap_read::read_mcap(path, opts),
-        Some("npz") => npz::read_npz(path),
+        // ndarray-npy trusts the shape in each array's header; a crafted one can make it
+        // panic (capacity overflow): turn that into an error naming the file.
+        Some("npz") => std::panic::catch_unwind(|| npz::read_npz(path)).unwrap_or_else(|_| {
+            Err(EpisodeError::file(
+                path,
+                EpisodeErrorKind::NotFormat {
+                    format: "NPZ",
+                    detail: "the NPY reader failed on these bytes (impossible array shape?)".into(),
+                },
+            ))
+        }),
         _ => Err(EpisodeError::file(
             path,
             EpisodeErrorKind::NotFormat {

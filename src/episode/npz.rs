@@ -67,6 +67,94 @@ fn read_colors(npz: &mut Npz, name: &str) -> Option<Vec<[u8; 3]>> {
     )
 }
 
+fn u16_at(b: &[u8], at: usize) -> Option<usize> {
+    Some(u16::from_le_bytes(b.get(at..at + 2)?.try_into().ok()?) as usize)
+}
+
+fn u32_at(b: &[u8], at: usize) -> Option<usize> {
+    Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize)
+}
+
+/// Bytes an NPY header's `descr` and `shape` call for, or `None` when the header does not parse
+/// (the NPY reader then reports it).
+fn npy_declared_bytes(npy: &[u8]) -> Option<u128> {
+    if !npy.starts_with(b"\x93NUMPY") {
+        return None;
+    }
+    let (len, start): (usize, usize) = match npy.get(6)? {
+        1 => (u16_at(npy, 8)?, 10),
+        _ => (u32_at(npy, 8)?, 12),
+    };
+    let header = std::str::from_utf8(npy.get(start..start.checked_add(len)?)?).ok()?;
+    let descr = header.split("'descr':").nth(1)?.split('\'').nth(1)?;
+    let item: u128 = descr
+        .trim_start_matches(|c: char| !c.is_ascii_digit())
+        .parse()
+        .ok()?;
+    let shape = header
+        .split("'shape':")
+        .nth(1)?
+        .split('(')
+        .nth(1)?
+        .split(')')
+        .next()?;
+    shape
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .try_fold(item, |acc, d| acc.checked_mul(d.parse::<u128>().ok()?))
+}
+
+/// ndarray-npy allocates an array's full declared shape before reading its data, so a crafted
+/// shape aborts the process on allocation. For arrays stored uncompressed (`np.savez`, the
+/// TAX-Pose/NDF layout), check the declared size against the bytes the archive holds first.
+/// (Arrays compressed with `np.savez_compressed` cannot be checked this way.)
+fn check_stored_shapes(bytes: &[u8]) -> Result<(), String> {
+    // End of central directory: signature, then the directory's size and offset.
+    let Some(eocd) = bytes.windows(4).rposition(|w| w == b"PK\x05\x06") else {
+        return Ok(());
+    };
+    let (Some(entries), Some(mut at)) = (u16_at(bytes, eocd + 10), u32_at(bytes, eocd + 16)) else {
+        return Ok(());
+    };
+    for _ in 0..entries {
+        if bytes.get(at..at + 4) != Some(b"PK\x01\x02") {
+            return Ok(());
+        }
+        let (Some(method), Some(size), Some(n), Some(e), Some(c), Some(local)) = (
+            u16_at(bytes, at + 10),
+            u32_at(bytes, at + 24),
+            u16_at(bytes, at + 28),
+            u16_at(bytes, at + 30),
+            u16_at(bytes, at + 32),
+            u32_at(bytes, at + 42),
+        ) else {
+            return Ok(());
+        };
+        let name = String::from_utf8_lossy(bytes.get(at + 46..at + 46 + n).unwrap_or_default())
+            .into_owned();
+        at += 46 + n + e + c;
+        if method != 0 || size == u32::MAX as usize {
+            continue;
+        }
+        let (Some(ln), Some(le)) = (u16_at(bytes, local + 26), u16_at(bytes, local + 28)) else {
+            continue;
+        };
+        let data = local + 30 + ln + le;
+        let Some(npy) = bytes.get(data..data.saturating_add(size).min(bytes.len())) else {
+            continue;
+        };
+        if let Some(declared) = npy_declared_bytes(npy) {
+            if declared > size as u128 {
+                return Err(format!(
+                    "array {name} declares {declared} bytes of data but holds {size}"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Reads a TAX-Pose/NDF `.npz` as an observation episode (no demo, no targets).
 pub fn read_npz(path: &Path) -> Result<Episode, EpisodeError> {
     let file = File::open(path).map_err(|e| EpisodeError::file(path, EpisodeErrorKind::Io(e)))?;
@@ -83,6 +171,9 @@ pub fn read_npz(path: &Path) -> Result<Episode, EpisodeError> {
             },
         )
     };
+    let raw = std::fs::read(path).map_err(|e| EpisodeError::file(path, EpisodeErrorKind::Io(e)))?;
+    check_stored_shapes(&raw).map_err(not_npz)?;
+    drop(raw);
     let mut npz = NpzReader::new(BufReader::new(file)).map_err(|e| not_npz(e.to_string()))?;
     let names = npz.names().map_err(|e| not_npz(e.to_string()))?;
     for required in ["clouds", "classes"] {
