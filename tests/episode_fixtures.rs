@@ -260,6 +260,34 @@ fn renamed_topics() {
     assert_eq!(ep.observation.action, normal.observation.anchor);
 }
 
+#[test]
+fn cut_and_corrupted_ply_never_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let anchor = fixture("anchor_binary.ply");
+    for name in ["action_ascii.ply", "anchor_binary.ply"] {
+        let bytes = std::fs::read(fixture(name)).unwrap();
+        let path = dir.path().join(name);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for i in 0..(bytes.len() + 300) {
+            let data = if i < bytes.len() {
+                bytes[..i].to_vec()
+            } else {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                let mut d = bytes.clone();
+                let at = (state as usize) % d.len();
+                d[at] ^= (state >> 32) as u8 | 1;
+                d
+            };
+            std::fs::write(&path, &data).unwrap();
+            if let Err(e) = read_ply_pair(&path, &anchor) {
+                assert!(e.to_string().contains(name), "case {i}: {e}");
+            }
+        }
+    }
+}
+
 /// Every prefix and many single-byte corruptions of the good fixtures: an episode or an error
 /// naming the file, never a panic.
 #[test]
