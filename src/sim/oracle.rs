@@ -56,8 +56,10 @@ const REST_SPEED_M_S: f32 = 0.004;
 const REST_SPIN_RAD_S: f32 = 0.04;
 /// … for this long (s).
 const REST_TIME_S: f32 = 0.15;
-/// Voxel size of the mug's convex pieces, metres.
-const MUG_PIECE_CELL_M: f64 = 0.0125;
+/// Voxel size of the mug's convex pieces, metres (1.8 cm gave the same confusion table as
+/// 1.25 cm on 30 two-rack scenes, 35% faster; the pieces' hulls bulge ≤ ~4 mm into the
+/// handle's opening, penetration is measured on the exact surface).
+const MUG_PIECE_CELL_M: f64 = 0.018;
 /// Inward thickening of the mug's surface pieces, metres.
 const MUG_PIECE_THICKNESS_M: f64 = 0.0012;
 /// A mug this close to a peg (metres) that falls "missed the peg"; farther away it "fell".

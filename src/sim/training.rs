@@ -109,11 +109,9 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
     let n_action = opts.points_action.max(1);
     let n_anchor = opts.points_anchor.max(1);
     // Layout with ≤ 8 racks succeeds within its growing area; a rare failure just redraws.
-    let scene = loop {
-        if let Ok(scene) = Scene::generate(rng, racks) {
-            break scene;
-        }
-    };
+    let scene = (0..1000)
+        .find_map(|_| Scene::generate(rng, racks).ok())
+        .unwrap_or_else(|| panic!("no {racks}-rack scene in 1000 draws (a sim bug)"));
     let hangs = scene.hangs();
     let demo = &hangs[rng.random_range(0..hangs.len())];
 
