@@ -76,10 +76,10 @@ pub fn camera_positions(centre: &Point3<f64>) -> Vec<Point3<f64>> {
         .collect()
 }
 
-/// What the depth cameras see: for each object (world-frame meshes), dense surface samples
-/// (`density` points per m²... given as a count per object) kept when at least one camera sees
-/// them: facing the camera, and the first surface hit along the camera ray (over all objects)
-/// is the point itself. Returns one list of visible points per object.
+/// What the depth cameras see: for each object (world-frame meshes), `samples_per_object[i]`
+/// area-weighted surface samples, kept when at least one camera sees them: the surface faces
+/// the camera and nothing (of any object) lies on the ray between the camera and the point
+/// (1.5 mm tolerance). Returns one list of visible points (metres, world frame) per object.
 pub fn camera_view(
     objects: &[SurfaceMesh],
     samples_per_object: &[usize],
