@@ -70,7 +70,8 @@ pub struct Sample {
     pub distance_anchor_m: Vec<f32>,
     /// `[N_A, 3]` predicted flow f_i (x_i + f_i is x_i's predicted place), world frame, metres.
     pub flow_action_m: Vec<Vector3<f32>>,
-    /// `[N_B, 3]` predicted anchor flow g_j (y_j + g_j corresponds to a placed action point).
+    /// `[N_B, 3]` predicted anchor flow g_j: y_j + g_j is the point of the *observed* action
+    /// cloud that the placement puts onto y_j (the dual flow), world frame, metres.
     pub flow_anchor_m: Vec<Vector3<f32>>,
     /// `[N_A]` per-point Procrustes weights of the action pairs; sums to 1.
     pub weights_action: Vec<f32>,

@@ -159,3 +159,24 @@ fn bad_observations_are_errors_not_panics() {
     let e = p.predict(&obs, 1, 0).unwrap_err().to_string();
     assert!(e.contains("non-finite"), "{e}");
 }
+
+#[test]
+fn presets_validate_and_round_trip_through_json() {
+    for c in [
+        ModelConfig::cpu_default(),
+        ModelConfig::paper(),
+        ModelConfig::tiny(),
+    ] {
+        c.validate().unwrap();
+        let back: ModelConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+    }
+    let paper = ModelConfig::paper();
+    assert_eq!(
+        (paper.points_action, paper.width, paper.k, paper.ff),
+        (1024, 512, 20, 1024)
+    );
+    let mut bad = ModelConfig::tiny();
+    bad.heads = 5;
+    assert!(bad.validate().unwrap_err().contains("heads"));
+}
