@@ -138,12 +138,17 @@ fn dual_case(seed: u64, n: usize, m: usize, zero_half: bool, noise: f64) -> Dual
             )
         })
         .collect();
+    let mut flow_a = flow_a;
+    let mut flow_b = flow_b;
     if zero_half {
+        // Half the pairs at weight 0, and those pairs corrupted: they must not matter.
         for i in (0..n).step_by(2) {
             w_a[i] = 0.0;
+            flow_a[i] = Point3::new(3.0, -2.0, 1.0);
         }
         for j in (0..m).step_by(2) {
             w_b[j] = 0.0;
+            flow_b[j] = Point3::new(-1.0, 4.0, 2.0);
         }
     }
     let sa: f64 = w_a.iter().sum();

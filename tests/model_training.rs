@@ -206,8 +206,9 @@ fn checkpoints_and_weights_round_trip_and_mismatches_are_named() {
     let e = Predictor::load(&w).unwrap_err();
     assert!(matches!(e, ModelError::WeightsMismatch { .. }), "{e}");
     let msg = e.to_string();
+    eprintln!("mismatch error: {msg}");
     assert!(
-        msg.contains("model.bpk") && msg.contains("decoder"),
+        msg.contains("model.bpk") && msg.contains("shape mismatch") && msg.contains("more)"),
         "{msg}"
     );
 

@@ -482,8 +482,22 @@ pub fn load_network(
         .map_err(|e| ModelError::WeightsMismatch {
             path: bpk,
             config: config.name.clone(),
-            message: e.to_string(),
+            message: first_problem(&e.to_string()),
         })
+}
+
+/// burn lists every mismatching tensor; keep the first and count the rest (one line).
+fn first_problem(message: &str) -> String {
+    let Some(start) = message.find("[\"") else {
+        return message.to_string();
+    };
+    let head = message[..start].trim_end().trim_end_matches(':');
+    let body = message[start + 2..].trim_end().trim_end_matches("\"]");
+    let items: Vec<&str> = body.split("\", \"").collect();
+    match items.len() {
+        0 | 1 => format!("{head}: {body}"),
+        n => format!("{head}: {} (and {} more)", items[0], n - 1),
+    }
 }
 
 impl Trainer {
