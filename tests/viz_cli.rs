@@ -326,3 +326,20 @@ fn several_episodes_skip_the_bad_one_and_step_the_episode_timeline() {
         .unwrap()
         .ends_with("bad.mcap"));
 }
+
+#[test]
+fn stdout_streams_a_decodable_recording() {
+    let d = tmp();
+    let o = viz(&[
+        os(&recording("1rack.mcap")),
+        os("--stdout"),
+        os("--samples"),
+        os("2"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let path = d.path().join("piped.rrd");
+    std::fs::write(&path, &o.stdout).unwrap();
+    let rb = Readback::from_file(&path).unwrap();
+    assert!(rb.entities().contains(&paths::sample_placement(1)));
+    assert!(rb.blueprint_messages > 0);
+}
