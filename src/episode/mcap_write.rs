@@ -71,6 +71,14 @@ pub fn write_mcap(path: &Path, episode: &Episode) -> Result<(), EpisodeError> {
         buf.flush().map_err(|e| write_err(path, e))?;
     }
     tmp.as_file().sync_all().map_err(|e| write_err(path, e))?;
+    // tempfile creates 0600; an episode file is an ordinary, shareable file (0644).
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt as _;
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644))
+            .map_err(|e| write_err(path, e))?;
+    }
     tmp.persist(path).map_err(|e| write_err(path, e.error))?;
     Ok(())
 }

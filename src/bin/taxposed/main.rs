@@ -17,7 +17,7 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Print a summary of episode files (MCAP, PLY pairs are not supported here, NPZ).
+    /// Print a summary of episode files (.mcap, .npz): counts, centroids, targets, meshes.
     Info(info::InfoArgs),
     /// Generate sim episodes (procedural mugs and racks, demo, targets, meshes) as MCAP files.
     Gen(gen::GenArgs),
