@@ -1,1 +1,5 @@
-//! Evaluation (train/eval issue): metrics and the comparison table.
+//! Evaluation (`taxposed eval`): the paper's metrics, the comparison table and the JSON report.
+
+pub mod metrics;
+pub mod report;
+pub mod table;

@@ -1,1 +1,9 @@
-//! Training (train/eval issue): data pipeline, loop, checkpoints.
+//! Training (`taxposed train`): the data pipeline (producer threads, bounded channels), the
+//! training loop and its schedule, checkpoints, the JSON-lines log, the progress display and the
+//! Rerun training recording.
+
+pub mod checkpoint;
+pub mod log;
+pub mod pipeline;
+pub mod progress;
+pub mod recording;

@@ -1,0 +1,135 @@
+//! The comparison table `taxposed eval` prints: one row per (model, racks).
+
+use crate::eval::metrics::Summary;
+
+/// Formats rows as a fixed-width text table (a header line, a rule, one line per row).
+///
+/// Columns: model, racks, episodes, K, place success (first sample), best of K, mean ε_R (°) and
+/// ε_t (m) of the first sample to its closest target, mode coverage over K samples, and the
+/// prior's mean anchor mass per rack (`-` for TAX-Pose, which has no prior).
+pub fn format_table(rows: &[Summary]) -> String {
+    let header = [
+        "model",
+        "racks",
+        "episodes",
+        "K",
+        "place@1",
+        "best@K",
+        "eps_R deg",
+        "eps_t m",
+        "coverage",
+        "prior mass per rack",
+    ];
+    let mut cells: Vec<[String; 10]> = Vec::with_capacity(rows.len());
+    for r in rows {
+        let mass = match &r.prior_mass_per_rack {
+            Some(m) => m
+                .iter()
+                .map(|v| format!("{v:.2}"))
+                .collect::<Vec<_>>()
+                .join("/"),
+            None => "-".into(),
+        };
+        cells.push([
+            r.model.clone(),
+            r.racks.to_string(),
+            r.episodes.to_string(),
+            r.samples.to_string(),
+            format!("{:.2}", r.place_success),
+            format!("{:.2}", r.best_of_k_success),
+            format_finite(r.rotation_error_deg_mean, 1),
+            format_finite(r.translation_error_m_mean, 3),
+            format!("{:.2}", r.coverage),
+            mass,
+        ]);
+    }
+    let mut widths: Vec<usize> = header.iter().map(|h| h.len()).collect();
+    for row in &cells {
+        for (w, c) in widths.iter_mut().zip(row) {
+            *w = (*w).max(c.chars().count());
+        }
+    }
+    let line = |row: Vec<&str>| {
+        row.iter()
+            .zip(&widths)
+            .enumerate()
+            .map(|(i, (c, w))| {
+                if i == 0 {
+                    format!("{c:<w$}")
+                } else {
+                    format!("{c:>w$}")
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("  ")
+            .trim_end()
+            .to_string()
+    };
+    let mut out = line(header.to_vec());
+    out.push('\n');
+    out.push_str(&"-".repeat(widths.iter().sum::<usize>() + 2 * (widths.len() - 1)));
+    out.push('\n');
+    for row in &cells {
+        out.push_str(&line(row.iter().map(String::as_str).collect()));
+        out.push('\n');
+    }
+    out
+}
+
+fn format_finite(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else {
+        "-".into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(model: &str, mass: Option<Vec<f64>>) -> Summary {
+        Summary {
+            model: model.into(),
+            racks: 2,
+            episodes: 50,
+            samples: 16,
+            place_success: 0.86,
+            best_of_k_success: 1.0,
+            rotation_error_deg_mean: 7.25,
+            rotation_error_deg_median: 5.0,
+            translation_error_m_mean: 0.0153,
+            translation_error_m_median: 0.01,
+            coverage: 0.97,
+            prior_mass_per_rack: mass,
+        }
+    }
+
+    #[test]
+    fn table_has_one_aligned_line_per_row() {
+        let t = format_table(&[
+            row("TAX-PoseD (learned prior)", Some(vec![0.48, 0.52])),
+            row("TAX-Pose", None),
+        ]);
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines.len(), 4, "{t}");
+        assert!(lines[0].starts_with("model"));
+        assert!(lines[2].starts_with("TAX-PoseD (learned prior)"));
+        assert!(
+            lines[2].contains("0.86") && lines[2].contains("7.2") && lines[2].contains("0.015")
+        );
+        assert!(lines[2].ends_with("0.48/0.52"), "{t}");
+        assert!(lines[3].ends_with('-'), "{t}");
+        // Columns line up: "place@1" ends at the same column as its values.
+        let end = lines[0].find("place@1").unwrap() + "place@1".len();
+        assert_eq!(&lines[2][end - 4..end], "0.86");
+        assert_eq!(&lines[3][end - 4..end], "0.86");
+    }
+
+    #[test]
+    fn missing_errors_print_as_dash() {
+        let mut r = row("m", None);
+        r.rotation_error_deg_mean = f64::NAN;
+        assert!(format_table(&[r]).lines().nth(2).unwrap().contains(" - "));
+    }
+}
