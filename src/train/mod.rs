@@ -7,3 +7,4 @@ pub mod log;
 pub mod pipeline;
 pub mod progress;
 pub mod recording;
+pub mod schedule;

@@ -61,9 +61,16 @@ pub const DATA_STREAM: u64 = 0;
 /// Stream id of the model's noise (Gumbel draws) in [`step_seed`].
 pub const MODEL_STREAM: u64 = 1;
 
-/// The data RNG of `step` for a run seeded with `seed`.
+/// The ChaCha stream of every training data RNG. `sim::episode_for` draws test scenes on
+/// streams `2 << 32 | racks` and train episodes on `1 << 32 | racks`; this one is neither, so no
+/// training draw ever repeats a test scene's (train and eval mugs and racks are kept apart).
+pub const TRAIN_DATA_CHACHA_STREAM: u64 = (1 << 32) | (1 << 31);
+
+/// The data RNG of `step` for a run seeded with `seed` (on [`TRAIN_DATA_CHACHA_STREAM`]).
 pub fn step_rng(seed: u64, step: u64) -> StepRng {
-    StepRng::seed_from_u64(step_seed(seed, step, DATA_STREAM))
+    let mut rng = StepRng::seed_from_u64(step_seed(seed, step, DATA_STREAM));
+    rng.set_stream(TRAIN_DATA_CHACHA_STREAM);
+    rng
 }
 
 /// How many producers and how deep their queues are.
