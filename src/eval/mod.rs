@@ -2,4 +2,5 @@
 
 pub mod metrics;
 pub mod report;
+pub mod run;
 pub mod table;

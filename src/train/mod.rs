@@ -3,8 +3,10 @@
 //! Rerun training recording.
 
 pub mod checkpoint;
+pub mod data;
 pub mod log;
 pub mod pipeline;
 pub mod progress;
 pub mod recording;
+pub mod run;
 pub mod schedule;

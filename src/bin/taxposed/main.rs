@@ -1,6 +1,8 @@
 //! `taxposed info | gen | train | eval`: thin; each subcommand lives in its own file.
 
+mod eval;
 mod info;
+mod train;
 
 use std::process::ExitCode;
 
@@ -18,6 +20,10 @@ struct Cli {
 enum Command {
     /// Print a summary of episode files (MCAP, PLY pairs are not supported here, NPZ).
     Info(info::InfoArgs),
+    /// Train a model in sim (checkpoints, resume, JSON-lines log, Rerun recording).
+    Train(train::TrainArgs),
+    /// Evaluate models on unseen test scenes and print the comparison table.
+    Eval(eval::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -34,5 +40,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(args) => info::run(args),
+        Command::Train(args) => train::run_train(args),
+        Command::Eval(args) => eval::run_eval(args),
     }
 }

@@ -1,0 +1,73 @@
+//! `taxposed eval`: load the models, run `taxposed::eval::run::evaluate`, print the table,
+//! write the report.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use taxposed::eval::run::{evaluate, variant_label, EvalModel, EvalOptions};
+use taxposed::eval::table::format_table;
+use taxposed::infer::Predictor;
+
+/// Arguments of `taxposed eval`.
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// Weights to evaluate (`.bpk`, its `.json` config beside it); repeat for several models.
+    /// Default: the shipped TAX-PoseD weights in assets/.
+    #[arg(long = "model", alias = "weights")]
+    pub models: Vec<PathBuf>,
+    /// Rack counts of the test scenes, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    pub racks: Vec<usize>,
+    /// Test scenes per rack count.
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    /// Samples per scene, K.
+    #[arg(long, default_value_t = 16)]
+    pub samples: usize,
+    /// First test-scene seed (scene i is `episode_for(racks, seed + i, Split::Test)`).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the JSON report (table rows and every sample's score) here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Worker threads for scene generation and oracle checks.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// No per-cell progress lines.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
+    let paths = if args.models.is_empty() {
+        vec![Predictor::default_weights()]
+    } else {
+        args.models.clone()
+    };
+    let mut models = Vec::with_capacity(paths.len());
+    for path in paths {
+        let predictor =
+            Predictor::load(&path).with_context(|| format!("--model {}", path.display()))?;
+        let label = variant_label(predictor.config().variant).to_string();
+        models.push(EvalModel {
+            label,
+            weights: path,
+            predictor,
+        });
+    }
+    let opts = EvalOptions {
+        racks: args.racks.clone(),
+        episodes: args.episodes,
+        samples: args.samples,
+        seed: args.seed,
+        threads: args.threads,
+        verbose: !args.quiet,
+    };
+    let report = evaluate(&models, &opts)?;
+    print!("{}", format_table(&report.rows));
+    if let Some(path) = &args.report {
+        report.write(path)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

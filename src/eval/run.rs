@@ -1,0 +1,274 @@
+//! The evaluation loop of `taxposed eval`: fixed test scenes (unseen mugs, random rack poses,
+//! `sim::episode_for(racks, seed + i, Split::Test)`), K predictions per scene and model, every
+//! placement judged by the physics oracle.
+//!
+//! Scene generation and oracle checks run on `threads` worker threads (one scene each at a
+//! time); the networks run on the main thread (burn parallelises inside).
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use nalgebra::Isometry3;
+
+use crate::episode::Episode;
+use crate::eval::metrics::{
+    mass_per_rack, rack_regions_from_meshes, racks_of, EpisodeScore, SampleScore, Summary,
+};
+use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
+use crate::infer::Predictor;
+use crate::model::{ModelError, Variant};
+use crate::sim::{episode_for, Oracle, SimError, Split};
+
+/// Errors of an evaluation.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A test scene could not be made.
+    #[error("test scene ({racks} racks, seed {seed}): {source}")]
+    Scene {
+        /// Racks.
+        racks: usize,
+        /// Scene seed.
+        seed: u64,
+        /// The sim's error.
+        source: SimError,
+    },
+    /// A model failed on a scene.
+    #[error("model {model} on {episode}: {source}")]
+    Predict {
+        /// Model label.
+        model: String,
+        /// Episode name.
+        episode: String,
+        /// The model's error.
+        source: ModelError,
+    },
+    /// The options cannot work.
+    #[error("{0}")]
+    Options(String),
+}
+
+/// What to evaluate on.
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    /// Rack counts, one table row each per model.
+    pub racks: Vec<usize>,
+    /// Scenes per rack count.
+    pub episodes: usize,
+    /// Samples per scene, K.
+    pub samples: usize,
+    /// Scene i of a rack count is `episode_for(racks, seed + i, Split::Test)`; predictions use
+    /// seed `seed + i` as well.
+    pub seed: u64,
+    /// Worker threads for scenes and oracle checks.
+    pub threads: usize,
+    /// Print one line per finished (model, racks) cell to stderr.
+    pub verbose: bool,
+}
+
+/// One model to evaluate.
+pub struct EvalModel {
+    /// Table label.
+    pub label: String,
+    /// Where its weights came from.
+    pub weights: PathBuf,
+    /// The loaded network.
+    pub predictor: Predictor,
+}
+
+/// The table label of a variant: `TAX-PoseD (learned prior)`, `TAX-PoseD (uniform prior)`,
+/// `TAX-Pose`.
+pub fn variant_label(variant: Variant) -> &'static str {
+    match variant {
+        Variant::LearnedPrior => "TAX-PoseD (learned prior)",
+        Variant::UniformPrior => "TAX-PoseD (uniform prior)",
+        Variant::TaxPose => "TAX-Pose",
+    }
+}
+
+/// Runs `work(i)` for `i in 0..n` on `threads` threads; results in index order.
+fn parallel_map<T: Send, E: Send>(
+    n: usize,
+    threads: usize,
+    work: impl Fn(usize) -> Result<T, E> + Sync,
+) -> Result<Vec<T>, E> {
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<T, E>>>> = Mutex::new((0..n).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1).min(n.max(1)) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= n {
+                    break;
+                }
+                let r = work(i);
+                results.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(r);
+            });
+        }
+    });
+    results
+        .into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+        .into_iter()
+        .map(|r| r.expect("every index is worked on"))
+        .collect()
+}
+
+/// What one model predicted on one scene.
+struct Predicted {
+    transforms: Vec<Isometry3<f64>>,
+    prior_mass: Option<Vec<f64>>,
+}
+
+/// Evaluates every model on the same test scenes; one [`Summary`] row per (model, racks).
+pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, EvalError> {
+    if opts.episodes == 0 || opts.samples == 0 || opts.racks.is_empty() {
+        return Err(EvalError::Options(
+            "--episodes, --samples and --racks must be at least 1".into(),
+        ));
+    }
+    let t0 = Instant::now();
+    let mut rows = Vec::new();
+    let mut cells = Vec::new();
+    for &racks in &opts.racks {
+        let scenes: Vec<Episode> = parallel_map(opts.episodes, opts.threads, |i| {
+            let seed = opts.seed + i as u64;
+            episode_for(racks, seed, Split::Test).map_err(|source| EvalError::Scene {
+                racks,
+                seed,
+                source,
+            })
+        })?;
+        // Predictions: all models, all scenes (main thread).
+        let mut predicted: Vec<Vec<Predicted>> = Vec::with_capacity(models.len());
+        for m in models {
+            let mut per_scene = Vec::with_capacity(scenes.len());
+            for (i, ep) in scenes.iter().enumerate() {
+                let p = m
+                    .predictor
+                    .predict(&ep.observation, opts.samples, opts.seed + i as u64)
+                    .map_err(|source| EvalError::Predict {
+                        model: m.label.clone(),
+                        episode: ep.name.clone(),
+                        source,
+                    })?;
+                let rack_names = racks_of(&ep.targets);
+                let prior_mass = (!p.prior_anchor.is_empty()).then(|| {
+                    let regions = rack_regions_from_meshes(&ep.meshes.anchor);
+                    mass_per_rack(&p.anchor_points_m, &p.prior_anchor, &regions, &rack_names)
+                });
+                per_scene.push(Predicted {
+                    transforms: p.samples.iter().map(|s| s.transform).collect(),
+                    prior_mass,
+                });
+            }
+            predicted.push(per_scene);
+        }
+        // Oracle checks: per scene, every model's samples.
+        let scored: Vec<Vec<EpisodeScore>> = parallel_map(scenes.len(), opts.threads, |i| {
+            let ep = &scenes[i];
+            let oracle = Oracle::new(&ep.meshes.action, &ep.meshes.anchor).map_err(|source| {
+                EvalError::Scene {
+                    racks,
+                    seed: opts.seed + i as u64,
+                    source,
+                }
+            })?;
+            let rack_names = racks_of(&ep.targets);
+            Ok(predicted
+                .iter()
+                .map(|per_scene| {
+                    let p = &per_scene[i];
+                    let samples = p
+                        .transforms
+                        .iter()
+                        .map(|t| {
+                            let outcome = oracle.check(t);
+                            SampleScore::new(
+                                t,
+                                &ep.targets,
+                                Some(outcome.success),
+                                outcome.failure.map(|f| f.as_str().to_string()),
+                            )
+                        })
+                        .collect();
+                    EpisodeScore {
+                        name: ep.name.clone(),
+                        racks: rack_names.clone(),
+                        samples,
+                        prior_mass: p.prior_mass.clone(),
+                    }
+                })
+                .collect())
+        })?;
+        for (mi, m) in models.iter().enumerate() {
+            let episodes: Vec<EpisodeScore> = scored
+                .iter()
+                .map(|per_model| per_model[mi].clone())
+                .collect();
+            let row = Summary::new(&m.label, racks, &episodes);
+            if opts.verbose {
+                eprintln!(
+                    "{}: {racks} racks, {} episodes: place {:.2}, best of {} {:.2}, coverage {:.2} ({:.0} s so far)",
+                    m.label,
+                    episodes.len(),
+                    row.place_success,
+                    opts.samples,
+                    row.best_of_k_success,
+                    row.coverage,
+                    t0.elapsed().as_secs_f64()
+                );
+            }
+            rows.push(row);
+            cells.push(Cell {
+                model: mi,
+                racks,
+                episodes,
+            });
+        }
+    }
+    // Rows grouped by model, then racks.
+    let mut order: Vec<usize> = (0..rows.len()).collect();
+    order.sort_by_key(|&i| (cells[i].model, cells[i].racks));
+    let rows: Vec<Summary> = order.iter().map(|&i| rows[i].clone()).collect();
+    let cells: Vec<Cell> = order.iter().map(|&i| cells[i].clone()).collect();
+    Ok(EvalReport {
+        format: EVAL_REPORT_FORMAT.into(),
+        seed: opts.seed,
+        samples: opts.samples,
+        models: models
+            .iter()
+            .map(|m| ModelInfo {
+                label: m.label.clone(),
+                weights: m.weights.display().to_string(),
+                weights_sha256: m.predictor.weights_sha256(),
+                config: m.predictor.config().name.clone(),
+                variant: m.predictor.config().variant.as_str().into(),
+            })
+            .collect(),
+        rows,
+        cells,
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parallel_map_keeps_order_and_reports_errors() {
+        let v = parallel_map(10, 3, |i| Ok::<_, String>(i * i)).unwrap();
+        assert_eq!(v, (0..10).map(|i| i * i).collect::<Vec<_>>());
+        let e = parallel_map(5, 2, |i| {
+            if i == 3 {
+                Err(format!("bad {i}"))
+            } else {
+                Ok(i)
+            }
+        });
+        assert_eq!(e.unwrap_err(), "bad 3");
+        assert!(parallel_map(0, 2, Ok::<_, ()>).unwrap().is_empty());
+    }
+}

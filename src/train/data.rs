@@ -1,0 +1,239 @@
+//! Where training examples come from: fresh sim scenes (`sim::training_sample`, with the
+//! augmentations of method.md) and, with `--data DIR`, the demos of episode files, augmented the
+//! same way (X made from Y by a random mug motion and a random rack yaw and shift).
+//!
+//! Everything random is drawn from the step's RNG, so a batch depends on (seed, step) only.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use rand::Rng;
+
+use crate::episode::{read_episode, Cloud, Observation, ReadOptions};
+use crate::model::training::TrainingExample;
+use crate::sim::augment::{add_noise, downsample, FPS_PROBABILITY, NOISE_SIGMA_M};
+use crate::sim::training::{random_action_motion, MAX_ACTION_OFFSET_M, MAX_ANCHOR_SHIFT_M};
+use crate::sim::{training_sample, SampleOptions};
+use crate::train::pipeline::StepRng;
+
+/// Errors loading the episode files of `--data`.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// The directory cannot be listed.
+    #[error("--data {path}: {source}")]
+    Dir {
+        /// The directory.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// An episode file could not be read.
+    #[error("--data: {0}")]
+    Episode(#[from] crate::episode::EpisodeError),
+    /// An episode has no demo Y to learn from.
+    #[error("--data: {path}: the episode has no demo (one message per cloud topic); training needs a demo Y")]
+    NoDemo {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The directory has no episode files.
+    #[error("--data {path}: no .mcap or .npz episode files")]
+    Empty {
+        /// The directory.
+        path: PathBuf,
+    },
+}
+
+/// Demos read from episode files: the Y clouds only.
+#[derive(Clone, Debug, Default)]
+pub struct Demos {
+    /// `(file, demo Y)` per episode, in file-name order.
+    pub demos: Vec<(PathBuf, Observation)>,
+}
+
+impl Demos {
+    /// Reads every `.mcap` / `.npz` file of `dir` (sorted by name); each must have a demo.
+    pub fn load(dir: &Path) -> Result<Self, DataError> {
+        let entries = std::fs::read_dir(dir).map_err(|source| DataError::Dir {
+            path: dir.into(),
+            source,
+        })?;
+        let mut files = Vec::new();
+        for entry in entries {
+            let p = entry
+                .map_err(|source| DataError::Dir {
+                    path: dir.into(),
+                    source,
+                })?
+                .path();
+            let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("");
+            if p.is_file() && (ext == "mcap" || ext == "npz") {
+                files.push(p);
+            }
+        }
+        files.sort();
+        if files.is_empty() {
+            return Err(DataError::Empty { path: dir.into() });
+        }
+        let mut demos = Vec::with_capacity(files.len());
+        for f in files {
+            let ep = read_episode(&f, &ReadOptions::default())?;
+            let demo = ep
+                .demo
+                .ok_or_else(|| DataError::NoDemo { path: f.clone() })?;
+            demos.push((f, demo));
+        }
+        Ok(Self { demos })
+    }
+}
+
+/// Makes the examples of one batch.
+#[derive(Clone, Debug)]
+pub struct ExampleMaker {
+    /// Sim options (racks, point budgets, augmentation on).
+    pub sim: SampleOptions,
+    /// Demos from episode files, if any.
+    pub demos: Option<Arc<Demos>>,
+    /// Share of examples drawn from `demos`.
+    pub episode_share: f64,
+}
+
+impl ExampleMaker {
+    /// `batch` examples from `rng`.
+    pub fn batch(&self, batch: usize, rng: &mut StepRng) -> Vec<TrainingExample> {
+        (0..batch).map(|_| self.example(rng)).collect()
+    }
+
+    fn example(&self, rng: &mut StepRng) -> TrainingExample {
+        if let Some(demos) = &self.demos {
+            if !demos.demos.is_empty() && rng.random_bool(self.episode_share) {
+                let (_, demo) = &demos.demos[rng.random_range(0..demos.demos.len())];
+                return example_from_demo(
+                    demo,
+                    self.sim.points_action,
+                    self.sim.points_anchor,
+                    rng,
+                );
+            }
+        }
+        let s = training_sample(rng, &self.sim);
+        TrainingExample {
+            demo: s.demo,
+            observation: s.observation,
+            placed_from_observed: s.placed_from_observed,
+        }
+    }
+}
+
+fn to_f64(c: &Cloud) -> Vec<Point3<f64>> {
+    c.points_m.iter().map(|p| p.cast::<f64>()).collect()
+}
+
+fn to_cloud(points: &[Point3<f64>]) -> Cloud {
+    Cloud::from_points(points.iter().map(|p| p.cast::<f32>()).collect())
+}
+
+fn centroid(points: &[Point3<f64>]) -> Point3<f64> {
+    let n = points.len().max(1) as f64;
+    Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n)
+}
+
+/// An example from a recorded demo Y: each object downsampled to its budget (FPS or random),
+/// 1 mm noise, the mug moved by a uniform rotation and up to 0.5 m, the anchor by a random yaw
+/// and an xy shift; the ground truth is `T1 · T0⁻¹` (as in `sim::training_sample`).
+pub fn example_from_demo(
+    demo: &Observation,
+    points_action: usize,
+    points_anchor: usize,
+    rng: &mut impl Rng,
+) -> TrainingExample {
+    let mut mug = downsample(&to_f64(&demo.action), points_action, FPS_PROBABILITY, rng);
+    let mut racks = downsample(&to_f64(&demo.anchor), points_anchor, FPS_PROBABILITY, rng);
+    add_noise(&mut mug, NOISE_SIGMA_M, rng);
+    add_noise(&mut racks, NOISE_SIGMA_M, rng);
+    let t0 = random_action_motion(rng, &centroid(&mug), MAX_ACTION_OFFSET_M);
+    let c = centroid(&racks);
+    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+    let shift_x = rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M);
+    let shift_y = rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M);
+    let t1 = Isometry3::translation(c.x + shift_x, c.y + shift_y, 0.0)
+        * Isometry3::rotation(Vector3::z() * yaw)
+        * Isometry3::translation(-c.x, -c.y, 0.0);
+    let observed_mug: Vec<Point3<f64>> = mug.iter().map(|p| t0 * p).collect();
+    let observed_racks: Vec<Point3<f64>> = racks.iter().map(|p| t1 * p).collect();
+    TrainingExample {
+        demo: Observation {
+            action: to_cloud(&mug),
+            anchor: to_cloud(&racks),
+        },
+        observation: Observation {
+            action: to_cloud(&observed_mug),
+            anchor: to_cloud(&observed_racks),
+        },
+        placed_from_observed: t1 * t0.inverse(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::pipeline::step_rng;
+
+    #[test]
+    fn demo_examples_map_x_onto_y_up_to_the_anchor_motion() {
+        let mut rng = step_rng(1, 0);
+        let s = training_sample(
+            &mut rng,
+            &SampleOptions {
+                racks: 2,
+                points_action: 64,
+                points_anchor: 96,
+                augment: true,
+            },
+        );
+        let ex = example_from_demo(&s.demo, 32, 48, &mut rng);
+        assert_eq!(ex.observation.action.len(), 32);
+        assert_eq!(ex.demo.anchor.len(), 48);
+        // T·X_A keeps Y_A's distances to the anchor points (X_B = T1 Y_B).
+        let t = ex.placed_from_observed;
+        for i in 0..32 {
+            let placed = t * ex.observation.action.points_m[i].cast::<f64>();
+            for j in (0..48).step_by(7) {
+                let d_x = (placed - ex.observation.anchor.points_m[j].cast::<f64>()).norm();
+                let d_y = (ex.demo.action.points_m[i] - ex.demo.anchor.points_m[j]).norm() as f64;
+                assert!((d_x - d_y).abs() < 1e-4, "{d_x} vs {d_y}");
+            }
+        }
+    }
+
+    #[test]
+    fn batches_are_deterministic_per_rng_seed() {
+        let maker = ExampleMaker {
+            sim: SampleOptions {
+                racks: 2,
+                points_action: 32,
+                points_anchor: 32,
+                augment: true,
+            },
+            demos: None,
+            episode_share: 0.0,
+        };
+        let a = maker.batch(2, &mut step_rng(3, 5));
+        let b = maker.batch(2, &mut step_rng(3, 5));
+        let c = maker.batch(2, &mut step_rng(3, 6));
+        assert_eq!(a[1].observation, b[1].observation);
+        assert_ne!(a[0].observation, c[0].observation);
+    }
+
+    #[test]
+    fn empty_or_missing_data_dir_is_a_clear_error() {
+        let tmp = tempfile::tempdir().unwrap();
+        let err = Demos::load(tmp.path()).unwrap_err().to_string();
+        assert!(err.contains("no .mcap or .npz"), "{err}");
+        let err = Demos::load(&tmp.path().join("nope"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("nope"), "{err}");
+    }
+}
