@@ -1,5 +1,6 @@
 //! `taxposed info | gen | train | eval`: thin; each subcommand lives in its own file.
 
+mod gen;
 mod eval;
 mod info;
 mod train;
@@ -20,6 +21,8 @@ struct Cli {
 enum Command {
     /// Print a summary of episode files (MCAP, PLY pairs are not supported here, NPZ).
     Info(info::InfoArgs),
+    /// Generate sim episodes (procedural mugs and racks, demo, targets, meshes) as MCAP files.
+    Gen(gen::GenArgs),
     /// Train a model in sim (checkpoints, resume, JSON-lines log, Rerun recording).
     Train(train::TrainArgs),
     /// Evaluate models on unseen test scenes and print the comparison table.
@@ -40,6 +43,7 @@ fn run() -> anyhow::Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(args) => info::run(args),
+        Command::Gen(args) => gen::run(args),
         Command::Train(args) => train::run_train(args),
         Command::Eval(args) => eval::run_eval(args),
     }
