@@ -75,6 +75,43 @@ pub struct EvalModel {
     pub weights: PathBuf,
     /// The loaded network.
     pub predictor: Predictor,
+    /// SHA-256 of the weights file.
+    pub weights_sha256: Option<String>,
+}
+
+impl EvalModel {
+    /// The model in `weights`, labelled by its variant.
+    pub fn load(weights: &std::path::Path) -> Result<Self, ModelError> {
+        let predictor = Predictor::load(weights)?;
+        Ok(Self {
+            label: variant_label(predictor.config().variant).to_string(),
+            weights: weights.to_path_buf(),
+            weights_sha256: predictor.weights_sha256(),
+            predictor,
+        })
+    }
+
+    /// For a learned-prior model: the same weights with the prior replaced by the uniform
+    /// prior (the uniform-prior variant of TAX-PoseD sharing this decoder); `None` otherwise.
+    pub fn with_uniform_prior(&self) -> Option<Self> {
+        if self.predictor.config().variant != Variant::LearnedPrior {
+            return None;
+        }
+        let mut network = self.predictor.network().clone();
+        network.prior = None;
+        network.variant = Variant::UniformPrior;
+        let config = self
+            .predictor
+            .config()
+            .clone()
+            .with_variant_set(Variant::UniformPrior);
+        Some(Self {
+            label: format!("{} (same weights)", variant_label(Variant::UniformPrior)),
+            weights: self.weights.clone(),
+            weights_sha256: self.weights_sha256.clone(),
+            predictor: Predictor::from_network(network, config),
+        })
+    }
 }
 
 /// The table label of a variant: `TAX-PoseD (learned prior)`, `TAX-PoseD (uniform prior)`,
@@ -184,6 +221,14 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                         .transforms
                         .iter()
                         .map(|t| {
+                            if !t.to_homogeneous().iter().all(|v| v.is_finite()) {
+                                return SampleScore::new(
+                                    t,
+                                    &[],
+                                    Some(false),
+                                    Some("non_finite".into()),
+                                );
+                            }
                             let outcome = oracle.check(t);
                             SampleScore::new(
                                 t,
@@ -242,7 +287,7 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
             .map(|m| ModelInfo {
                 label: m.label.clone(),
                 weights: m.weights.display().to_string(),
-                weights_sha256: m.predictor.weights_sha256(),
+                weights_sha256: m.weights_sha256.clone(),
                 config: m.predictor.config().name.clone(),
                 variant: m.predictor.config().variant.as_str().into(),
             })

@@ -85,6 +85,19 @@ pub struct Manifest {
     pub data_wait_s: f64,
     /// Names of the files the caller wrote into the checkpoint directory.
     pub files: Vec<String>,
+    /// The log window in progress (loss sums and steps since the last log record), so the log
+    /// of a resumed run equals that of an uninterrupted one.
+    #[serde(default)]
+    pub log_window: Option<LogWindow>,
+}
+
+/// Loss sums over the steps since the last log record.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LogWindow {
+    /// (term, sum over the window's steps).
+    pub sums: Vec<(String, f64)>,
+    /// Steps in the window.
+    pub steps: u64,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -272,6 +285,10 @@ mod tests {
             elapsed_s: 1.5,
             data_wait_s: 0.25,
             files: files.iter().map(|s| s.to_string()).collect(),
+            log_window: Some(LogWindow {
+                sums: vec![("total".into(), 2.5)],
+                steps: 3,
+            }),
         }
     }
 

@@ -23,7 +23,7 @@ use crate::model::training::{
 };
 use crate::model::{ModelConfig, ModelError, TaxPoseD, Variant};
 use crate::sim::{episode_for, SampleOptions, Split};
-use crate::train::checkpoint::{Checkpoints, Manifest, CHECKPOINT_FORMAT, RNG_SCHEME};
+use crate::train::checkpoint::{Checkpoints, LogWindow, Manifest, CHECKPOINT_FORMAT, RNG_SCHEME};
 use crate::train::data::{Demos, ExampleMaker};
 use crate::train::log::{JsonlLog, LogRecord};
 use crate::train::pipeline::{step_seed, Pipeline, PipelineConfig, WaitStats, MODEL_STREAM};
@@ -180,7 +180,10 @@ fn loss_pairs(v: &LossValues) -> Vec<(String, f64)> {
 #[derive(Default)]
 struct Window {
     sum: Vec<(String, f64)>,
+    /// Steps in the window (including those before a resume).
     steps: u64,
+    /// Steps of the window timed in this session.
+    timed_steps: u64,
     started: Option<Instant>,
 }
 
@@ -195,6 +198,7 @@ impl Window {
             }
         }
         self.steps += 1;
+        self.timed_steps += 1;
     }
 
     fn means(&self) -> Vec<(String, f64)> {
@@ -232,6 +236,7 @@ struct State {
     step: u64,
     elapsed_before_s: f64,
     wait_before_s: f64,
+    window: LogWindow,
 }
 
 fn setup(
@@ -272,6 +277,7 @@ fn setup(
                 step: manifest.step,
                 elapsed_before_s: manifest.elapsed_s,
                 wait_before_s: manifest.data_wait_s,
+                window: manifest.log_window.clone().unwrap_or_default(),
             })
         }
         (false, Some((manifest, dir))) => Err(TrainError::Setup(format!(
@@ -291,6 +297,7 @@ fn setup(
                 step: 0,
                 elapsed_before_s: 0.0,
                 wait_before_s: 0.0,
+                window: LogWindow::default(),
             })
         }
     }
@@ -299,6 +306,7 @@ fn setup(
 fn save_checkpoint(
     checkpoints: &Checkpoints,
     state: &State,
+    window: &Window,
     seed: u64,
     elapsed_s: f64,
     wait_s: f64,
@@ -315,6 +323,10 @@ fn save_checkpoint(
         elapsed_s,
         data_wait_s: wait_s,
         files: vec!["model.bpk".into(), "model.json".into(), "optim.bpk".into()],
+        log_window: Some(LogWindow {
+            sums: window.sum.clone(),
+            steps: window.steps,
+        }),
     };
     Ok(
         checkpoints.save(&manifest, |dir: &Path| -> Result<(), String> {
@@ -435,8 +447,10 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         progress.println(&format!("resuming at step {start_step} of {total}"));
     }
     let mut window = Window {
+        sum: state.window.sums.clone(),
+        steps: state.window.steps,
+        timed_steps: 0,
         started: Some(Instant::now()),
-        ..Window::default()
     };
     let mut last_wait = WaitStats::default();
     let mut last_checkpoint = Instant::now();
@@ -486,8 +500,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
                 losses: window.means().into_iter().collect(),
                 lr: state.train.learning_rate,
                 grad_norm,
-                steps_per_s: window.steps as f64 / secs.max(1e-9),
-                data_waited_fraction: waited as f64 / window.steps.max(1) as f64,
+                steps_per_s: window.timed_steps as f64 / secs.max(1e-9),
+                data_waited_fraction: waited as f64 / window.timed_steps.max(1) as f64,
                 data_wait_s: stats.wait_s - last_wait.wait_s,
                 elapsed_s: elapsed(state.elapsed_before_s),
             };
@@ -529,6 +543,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
             save_checkpoint(
                 &checkpoints,
                 &state,
+                &window,
                 seed,
                 elapsed(state.elapsed_before_s),
                 state.wait_before_s + stats.wait_s,
@@ -552,6 +567,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         save_checkpoint(
             &checkpoints,
             &state,
+            &window,
             seed,
             elapsed_s,
             state.wait_before_s + stats.wait_s,

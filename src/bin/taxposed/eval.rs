@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context as _;
-use taxposed::eval::run::{evaluate, variant_label, EvalModel, EvalOptions};
+use taxposed::eval::run::{evaluate, EvalModel, EvalOptions};
 use taxposed::eval::table::format_table;
 use taxposed::infer::Predictor;
 
@@ -34,6 +34,10 @@ pub struct EvalArgs {
     /// Worker threads for scene generation and oracle checks.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// Also evaluate each learned-prior model with its prior replaced by the uniform prior
+    /// (same decoder weights): the TAX-PoseD (uniform prior) row.
+    #[arg(long)]
+    pub with_uniform_prior: bool,
     /// No per-cell progress lines.
     #[arg(long)]
     pub quiet: bool,
@@ -47,14 +51,15 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     };
     let mut models = Vec::with_capacity(paths.len());
     for path in paths {
-        let predictor =
-            Predictor::load(&path).with_context(|| format!("--model {}", path.display()))?;
-        let label = variant_label(predictor.config().variant).to_string();
-        models.push(EvalModel {
-            label,
-            weights: path,
-            predictor,
-        });
+        let model =
+            EvalModel::load(&path).with_context(|| format!("--model {}", path.display()))?;
+        let uniform = if args.with_uniform_prior {
+            model.with_uniform_prior()
+        } else {
+            None
+        };
+        models.push(model);
+        models.extend(uniform);
     }
     let opts = EvalOptions {
         racks: args.racks.clone(),

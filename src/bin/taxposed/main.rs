@@ -1,7 +1,7 @@
 //! `taxposed info | gen | train | eval`: thin; each subcommand lives in its own file.
 
-mod gen;
 mod eval;
+mod gen;
 mod info;
 mod train;
 

@@ -1,0 +1,117 @@
+//! `taxposed eval` end to end: a tiny model (two training steps) on a few unseen test scenes.
+
+use std::path::Path;
+use std::process::Command;
+
+/// The binary under test: `CARGO_BIN_EXE_taxposed`, or `TAXPOSED_BIN` where set (for a copy of
+/// the binary when several checkouts share one target directory).
+fn bin() -> String {
+    std::env::var("TAXPOSED_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_taxposed").to_string())
+}
+
+fn tiny_weights(dir: &Path) -> std::path::PathBuf {
+    let out = dir.join("run");
+    let o = Command::new(bin())
+        .args([
+            "train",
+            "--config",
+            "tiny",
+            "--steps",
+            "2",
+            "--batch",
+            "2",
+            "--snapshot-every",
+            "0",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out.join("taxposed.bpk")
+}
+
+#[test]
+fn eval_prints_the_table_and_writes_the_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let report = tmp.path().join("eval.json");
+    let o = Command::new(bin())
+        .args([
+            "eval",
+            "--racks",
+            "1,2",
+            "--episodes",
+            "2",
+            "--samples",
+            "3",
+            "--seed",
+            "4",
+            "--with-uniform-prior",
+            "--quiet",
+        ])
+        .arg("--model")
+        .arg(&weights)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = table.lines().collect();
+    assert_eq!(lines.len(), 2 + 4, "{table}"); // header, rule, 2 models x 2 rack counts
+    assert!(lines[2].starts_with("TAX-PoseD (learned prior)"), "{table}");
+    assert!(
+        lines[4].starts_with("TAX-PoseD (uniform prior) (same weights)"),
+        "{table}"
+    );
+
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["format"], "taxposed.eval/1");
+    let rows = r["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    for row in rows {
+        for key in ["place_success", "best_of_k_success", "coverage"] {
+            let v = row[key].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&v), "{key} = {v}");
+        }
+        assert!(row["place_success"].as_f64() <= row["best_of_k_success"].as_f64());
+        let mass: f64 = row["prior_mass_per_rack"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .sum();
+        assert!(mass > 0.5 && mass <= 1.0 + 1e-6, "prior mass {mass}");
+    }
+    // Uniform prior: the mass follows the anchor points, not the network.
+    let cells = r["cells"].as_array().unwrap();
+    assert_eq!(cells[0]["episodes"].as_array().unwrap().len(), 2);
+    assert_eq!(
+        cells[0]["episodes"][0]["samples"].as_array().unwrap().len(),
+        3
+    );
+    assert!(cells[0]["episodes"][0]["name"]
+        .as_str()
+        .unwrap()
+        .contains("test"));
+}
+
+#[test]
+fn missing_weights_is_one_clear_line_and_no_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    let report = tmp.path().join("eval.json");
+    let o = Command::new(bin())
+        .args(["eval", "--episodes", "1", "--model"])
+        .arg(tmp.path().join("nope.bpk"))
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("nope") && err.lines().count() == 1, "{err}");
+    assert!(!report.exists());
+}

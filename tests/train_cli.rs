@@ -1,0 +1,217 @@
+//! `taxposed train` end to end on the tiny configuration: outputs, bit-exact resume (also after
+//! a kill at an arbitrary moment), and bad input.
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::Duration;
+
+/// The binary under test: `CARGO_BIN_EXE_taxposed`, or `TAXPOSED_BIN` where set (for a copy of
+/// the binary when several checkouts share one target directory).
+fn bin() -> String {
+    std::env::var("TAXPOSED_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_taxposed").to_string())
+}
+
+fn train(out: &Path, extra: &[&str]) -> Output {
+    let mut cmd = Command::new(bin());
+    cmd.args([
+        "train",
+        "--config",
+        "tiny",
+        "--batch",
+        "2",
+        "--log-every",
+        "2",
+        "--quiet",
+    ])
+    .arg("--out")
+    .arg(out)
+    .args(extra);
+    if !extra.contains(&"--snapshot-every") {
+        cmd.args(["--snapshot-every", "0"]);
+    }
+    cmd.output().expect("run taxposed")
+}
+
+/// The tensor data of a burnpack file (`.bpk`: 4-byte magic, u16 version, u32 little-endian
+/// metadata length, metadata, data). The metadata holds each parameter's random `ParamId`,
+/// which differs between processes; the data must be bit-identical.
+fn tensor_bytes(path: &Path) -> Vec<u8> {
+    let bytes = std::fs::read(path).unwrap();
+    let meta = u32::from_le_bytes(bytes[6..10].try_into().unwrap()) as usize;
+    bytes[10 + meta..].to_vec()
+}
+
+fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The losses of each log line (timings differ between runs, losses must not).
+fn logged_losses(dir: &Path) -> Vec<(u64, String)> {
+    let text = std::fs::read_to_string(dir.join("train.jsonl")).unwrap();
+    text.lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            (v["step"].as_u64().unwrap(), v["losses"].to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn train_writes_weights_log_summary_and_recording() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let rrd = tmp.path().join("train.rrd");
+    let o = train(
+        &out,
+        &[
+            "--steps",
+            "4",
+            "--snapshot-every",
+            "2",
+            "--save",
+            rrd.to_str().unwrap(),
+        ],
+    );
+    ok(&o);
+    for f in [
+        "taxposed.bpk",
+        "taxposed.json",
+        "train.jsonl",
+        "train_summary.json",
+        "prior_snapshots.jsonl",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    assert!(rrd.is_file() && !tmp.path().join("train.rrd.partial").exists());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("train_summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["steps_done"], 4);
+    assert_eq!(summary["data_wait"]["batches"], 4);
+    assert_eq!(
+        logged_losses(&out)
+            .iter()
+            .map(|(s, _)| *s)
+            .collect::<Vec<_>>(),
+        vec![1, 3]
+    );
+    // The weights load for inference (config beside them).
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("taxposed.json")).unwrap()).unwrap();
+    assert_eq!(config["name"], "tiny");
+}
+
+#[test]
+fn resume_continues_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let straight = tmp.path().join("straight");
+    let split = tmp.path().join("split");
+    ok(&train(
+        &straight,
+        &["--steps", "8", "--stage1-steps", "3", "--seed", "5"],
+    ));
+    ok(&train(
+        &split,
+        &["--steps", "4", "--stage1-steps", "3", "--seed", "5"],
+    ));
+    let o = train(&split, &["--resume", "--steps", "8", "--seed", "5"]);
+    ok(&o);
+    assert_eq!(logged_losses(&straight), logged_losses(&split));
+    let a = tensor_bytes(&straight.join("taxposed.bpk"));
+    let b = tensor_bytes(&split.join("taxposed.bpk"));
+    assert!(a == b, "weights differ after resume");
+}
+
+#[test]
+fn a_run_killed_at_any_moment_resumes_to_the_same_weights() {
+    let tmp = tempfile::tempdir().unwrap();
+    let straight = tmp.path().join("straight");
+    let killed = tmp.path().join("killed");
+    let args = [
+        "--steps",
+        "40",
+        "--stage1-steps",
+        "20",
+        "--seed",
+        "9",
+        "--checkpoint-every-s",
+        "0.001",
+    ];
+    ok(&train(&straight, &args));
+    let mut child = Command::new(bin())
+        .args([
+            "train",
+            "--config",
+            "tiny",
+            "--batch",
+            "2",
+            "--log-every",
+            "2",
+            "--snapshot-every",
+            "0",
+            "--quiet",
+        ])
+        .arg("--out")
+        .arg(&killed)
+        .args(args)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    let _ = child.kill();
+    let _ = child.wait();
+    let o = train(&killed, &[&["--resume"][..], &args[..]].concat());
+    ok(&o);
+    let a = tensor_bytes(&straight.join("taxposed.bpk"));
+    let b = tensor_bytes(&killed.join("taxposed.bpk"));
+    assert!(a == b, "weights differ after kill + resume: {}", stderr(&o));
+    assert_eq!(logged_losses(&straight), logged_losses(&killed));
+}
+
+#[test]
+fn refuses_to_overwrite_a_run_and_checks_the_seed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    ok(&train(&out, &["--steps", "2"]));
+    let o = train(&out, &["--steps", "2"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--resume"), "{}", stderr(&o));
+    let o = train(&out, &["--resume", "--steps", "3", "--seed", "7"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--seed 0"), "{}", stderr(&o));
+}
+
+#[test]
+fn bad_config_and_corrupt_checkpoint_are_one_clear_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = Command::new(bin())
+        .args(["train", "--config", "huge", "--out"])
+        .arg(tmp.path().join("x"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("unknown preset") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+
+    let out = tmp.path().join("run");
+    ok(&train(&out, &["--steps", "2"]));
+    std::fs::write(out.join("checkpoints/latest.json"), "garbage").unwrap();
+    let o = train(&out, &["--resume", "--steps", "3"]);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("latest.json") && err.lines().count() == 1,
+        "{err}"
+    );
+}
