@@ -215,3 +215,27 @@ fn bad_config_and_corrupt_checkpoint_are_one_clear_line() {
         "{err}"
     );
 }
+
+#[test]
+fn trains_from_episode_files_and_rejects_an_empty_data_dir() {
+    let tmp = tempfile::tempdir().unwrap();
+    let recordings = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings");
+    let out = tmp.path().join("run");
+    let data = recordings.to_str().unwrap();
+    ok(&train(
+        &out,
+        &["--steps", "2", "--data", data, "--data-share", "1.0"],
+    ));
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let o = train(
+        &tmp.path().join("run2"),
+        &["--steps", "2", "--data", empty.to_str().unwrap()],
+    );
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("no .mcap or .npz") && err.lines().count() == 1,
+        "{err}"
+    );
+}
