@@ -56,8 +56,10 @@ const REST_SPEED_M_S: f32 = 0.004;
 const REST_SPIN_RAD_S: f32 = 0.04;
 /// … for this long (s).
 const REST_TIME_S: f32 = 0.15;
-/// Voxel size of the mug's convex pieces, metres.
-const MUG_PIECE_CELL_M: f64 = 0.0125;
+/// Voxel size of the mug's convex pieces, metres (1.8 cm gave the same confusion table as
+/// 1.25 cm on 30 two-rack scenes, 35% faster; the pieces' hulls bulge ≤ ~4 mm into the
+/// handle's opening, penetration is measured on the exact surface).
+const MUG_PIECE_CELL_M: f64 = 0.018;
 /// Inward thickening of the mug's surface pieces, metres.
 const MUG_PIECE_THICKNESS_M: f64 = 0.0012;
 /// A mug this close to a peg (metres) that falls "missed the peg"; farther away it "fell".
@@ -565,4 +567,14 @@ fn elongated_axis(points: &[Vector]) -> Option<(Vector, Vector)> {
         return None;
     }
     Some((mean + axis * lo, mean + axis * hi))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn oracle_is_shareable_across_threads() {
+        fn assert_send_sync<T: Send + Sync>() {}
+        assert_send_sync::<super::Oracle>();
+        assert_send_sync::<super::Outcome>();
+    }
 }
