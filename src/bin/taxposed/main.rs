@@ -1,7 +1,9 @@
 //! `taxposed info | gen | train | eval`: thin; each subcommand lives in its own file.
 
+mod eval;
 mod gen;
 mod info;
+mod train;
 
 use std::process::ExitCode;
 
@@ -21,6 +23,10 @@ enum Command {
     Info(info::InfoArgs),
     /// Generate sim episodes (procedural mugs and racks, demo, targets, meshes) as MCAP files.
     Gen(gen::GenArgs),
+    /// Train a model in sim (checkpoints, resume, JSON-lines log, Rerun recording).
+    Train(train::TrainArgs),
+    /// Evaluate models on unseen test scenes and print the comparison table.
+    Eval(eval::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -38,5 +44,7 @@ fn run() -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Info(args) => info::run(args),
         Command::Gen(args) => gen::run(args),
+        Command::Train(args) => train::run_train(args),
+        Command::Eval(args) => eval::run_eval(args),
     }
 }
