@@ -15,6 +15,9 @@ fn readme_lists_every_entity_path_and_timeline() {
         .collect();
     assert!(missing.is_empty(), "README.md does not list: {missing:?}");
     for timeline in [TIMELINE_EPISODE, TIMELINE_SAMPLE] {
-        assert!(readme.contains(&format!("`{timeline}`")), "timeline {timeline}");
+        assert!(
+            readme.contains(&format!("`{timeline}`")),
+            "timeline {timeline}"
+        );
     }
 }
