@@ -115,3 +115,31 @@ fn missing_weights_is_one_clear_line_and_no_report() {
     assert!(err.contains("nope") && err.lines().count() == 1, "{err}");
     assert!(!report.exists());
 }
+
+#[test]
+fn eval_finds_the_shipped_weights_from_any_directory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let report = tmp.path().join("eval.json");
+    let o = Command::new(bin())
+        .current_dir(tmp.path())
+        .args([
+            "eval",
+            "--racks",
+            "1",
+            "--episodes",
+            "1",
+            "--samples",
+            "2",
+            "--quiet",
+            "--report",
+        ])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let weights = r["models"][0]["weights"].as_str().unwrap();
+    assert!(weights.ends_with("assets/taxposed.bpk"), "{weights}");
+    assert_eq!(r["models"][0]["variant"], "learned_prior");
+}
