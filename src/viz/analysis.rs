@@ -10,6 +10,12 @@ use crate::geometry::pose_error::{closest, PoseError};
 use crate::infer::Prediction;
 use nalgebra::Point3;
 
+/// Without an oracle verdict, a sample lands on its nearest target when it is at most this far
+/// from it (metres)…
+pub const LANDED_MAX_TRANSLATION_M: f64 = 0.02;
+/// …and turned at most this much from it (degrees).
+pub const LANDED_MAX_ROTATION_DEG: f64 = 10.0;
+
 /// The physics oracle's judgement of one placement, as the recording and report show it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Verdict {
@@ -78,9 +84,25 @@ impl EpisodeAnalysis {
         }
     }
 
-    /// Number of targets with at least one sample nearest them.
+    /// Number of targets that at least one sample *lands on*: the sample's nearest target, with
+    /// a successful oracle verdict; where no oracle ran for a sample, within
+    /// [`LANDED_MAX_TRANSLATION_M`] and [`LANDED_MAX_ROTATION_DEG`] of it. A sample that is
+    /// merely nearest a target, but fails, does not cover it.
     pub fn targets_hit(&self) -> usize {
-        self.samples_per_target.iter().filter(|&&n| n > 0).count()
+        let mut hit = vec![false; self.samples_per_target.len()];
+        for s in &self.samples {
+            if let Some((i, err)) = s.closest {
+                let landed = match &s.verdict {
+                    Some(v) => v.success,
+                    None => {
+                        err.translation_m <= LANDED_MAX_TRANSLATION_M
+                            && err.rotation_deg <= LANDED_MAX_ROTATION_DEG
+                    }
+                };
+                hit[i] |= landed;
+            }
+        }
+        hit.iter().filter(|&&h| h).count()
     }
 
     /// Index of the nearest target of each anchor point, or `None` without targets.

@@ -75,7 +75,7 @@ pub struct EpisodeReport {
     pub prior: PriorReport,
     /// The K samples in draw order.
     pub samples: Vec<SampleReport>,
-    /// Targets with at least one sample nearest them; `null` without targets.
+    /// Targets that at least one sample lands on (see `EpisodeAnalysis::targets_hit`). `null` without targets.
     pub coverage: Option<Coverage>,
     /// Per-stage time for this episode, milliseconds.
     pub timing_ms: Timing,
@@ -136,7 +136,7 @@ pub struct SampleReport {
 /// Mode coverage.
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct Coverage {
-    /// Targets with at least one sample nearest them.
+    /// Targets that at least one sample lands on (see `EpisodeAnalysis::targets_hit`).
     pub targets_hit: usize,
     /// All targets.
     pub targets_total: usize,

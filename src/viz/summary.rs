@@ -63,7 +63,7 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
             .collect();
         let _ = writeln!(
             s,
-            "samples per target {}; coverage {}/{n} targets hit\n",
+            "samples per target {}; coverage {}/{n} targets with a sample that lands on it\n",
             counts.join(" / "),
             analysis.targets_hit()
         );

@@ -146,6 +146,17 @@ fn analysis_finds_nearest_targets_and_mass() {
     assert_eq!(nearest, vec![0, 1, 0, 1]);
     assert_eq!(a.samples_per_target, vec![2, 2]);
     assert_eq!(a.targets_hit(), 2);
+    // Nearest is not enough: failed placements cover nothing.
+    let all_fail: Vec<Option<Verdict>> = (0..4)
+        .map(|_| {
+            Some(Verdict {
+                success: false,
+                failure: Some("fell".into()),
+                reason: "fell".into(),
+            })
+        })
+        .collect();
+    assert_eq!(EpisodeAnalysis::new(&ep, &pred, &all_fail).targets_hit(), 0);
     // Rack 0 (x = -0.3) holds the 0.5 peak, rack 1 the 0.4 peak.
     assert_eq!(a.target_mass.len(), 2);
     assert!((a.target_mass.iter().sum::<f64>() - 1.0).abs() < 1e-5);
