@@ -13,6 +13,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::train::log::LogRecord;
+use crate::viz::colormap::turbo;
 
 /// Entity paths and timelines of the training recording (all in one place).
 pub mod paths {
@@ -160,7 +161,10 @@ impl TrainRecording {
             let max = probs.iter().copied().fold(0.0f32, f32::max);
             let colors: Vec<rerun::Color> = probs
                 .iter()
-                .map(|&p| turbo(if max > 0.0 { p / max } else { 0.0 }))
+                .map(|&p| {
+                    let [r, g, b] = turbo(if max > 0.0 { p / max } else { 0.0 });
+                    rerun::Color::from_rgb(r, g, b)
+                })
                 .collect();
             let values = Arc::new(rerun::external::arrow::array::Float32Array::from(
                 probs.clone(),
@@ -281,43 +285,6 @@ impl SnapshotLog {
     }
 }
 
-/// The Turbo colour map at `t` ∈ [0, 1] (polynomial fit, as in Rerun's renderer).
-pub fn turbo(t: f32) -> rerun::Color {
-    let t = t.clamp(0.0, 1.0);
-    let (t2, t3) = (t * t, t * t * t);
-    let (t4, t5) = (t2 * t2, t3 * t2);
-    let c = |a: [f32; 6]| {
-        ((a[0] + a[1] * t + a[2] * t2 + a[3] * t3 + a[4] * t4 + a[5] * t5).clamp(0.0, 1.0) * 255.0)
-            as u8
-    };
-    rerun::Color::from_rgb(
-        c([
-            0.135_721_4,
-            4.615_392_6,
-            -42.660_323,
-            132.131_08,
-            -152.942_4,
-            59.286_38,
-        ]),
-        c([
-            0.091_402_61,
-            2.194_188_4,
-            4.842_966_6,
-            -14.185_033,
-            4.277_298_6,
-            2.829_566,
-        ]),
-        c([
-            0.106_673_3,
-            12.641_946,
-            -60.582_047,
-            110.362_77,
-            -89.903_11,
-            27.348_25,
-        ]),
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -407,13 +374,5 @@ mod tests {
         assert_eq!(kept, vec![snapshot(0), snapshot(100)]);
         let (_, kept) = SnapshotLog::open(&p, 1000).unwrap();
         assert_eq!(kept.len(), 2);
-    }
-
-    #[test]
-    fn turbo_goes_from_blue_to_red() {
-        let lo = turbo(0.1).to_array();
-        let hi = turbo(1.0).to_array();
-        assert!(lo[2] > lo[0], "{lo:?}");
-        assert!(hi[0] > hi[2], "{hi:?}");
     }
 }
