@@ -67,9 +67,15 @@ fn ms(t: Instant) -> f64 {
 
 fn report_error(errors: &mut Vec<InputError>, input: &Input, e: &anyhow::Error) {
     let line = crate::one_line(e);
-    eprintln!("viz: skipped {}: {line}", input.describe());
+    let source = input.describe();
+    // Reader errors already start with the file's name; don't print it twice.
+    if line.starts_with(&source) {
+        eprintln!("viz: skipped {line}");
+    } else {
+        eprintln!("viz: skipped {source}: {line}");
+    }
     errors.push(InputError {
-        source: input.describe(),
+        source,
         error: line,
     });
 }
