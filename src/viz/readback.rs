@@ -107,22 +107,14 @@ impl Readback {
             if c.entity_path().to_string().trim_start_matches('/') != entity {
                 continue;
             }
-            let times = |name: &'static str| {
-                c.timelines()
-                    .get(&rerun::TimelineName::from_static_str(name))
-                    .map(|t| t.times_raw().to_vec())
-            };
-            let (ep, sa) = (
-                times(paths::TIMELINE_EPISODE),
-                times(paths::TIMELINE_SAMPLE),
-            );
+            let row_time = RowTimes::of(c);
             // The slicer skips rows without this component; pair the rest with their row numbers.
             let present: Vec<usize> = match c.components().get_array(component) {
                 Some(list) => (0..list.len()).filter(|&i| !list.is_null(i)).collect(),
                 None => continue,
             };
             for (row, item) in present.into_iter().zip(c.iter_slices::<S>(component)) {
-                let t = (ep.as_ref().map(|v| v[row]), sa.as_ref().map(|v| v[row]));
+                let t = row_time.at(row);
                 out.push((t, f(item)));
             }
         }
@@ -168,22 +160,14 @@ impl Readback {
             if entity.starts_with("/__") {
                 continue;
             }
-            let times = |name: &'static str| {
-                c.timelines()
-                    .get(&rerun::TimelineName::from_static_str(name))
-                    .map(|t| t.times_raw().to_vec())
-            };
-            let (ep, sa) = (
-                times(paths::TIMELINE_EPISODE),
-                times(paths::TIMELINE_SAMPLE),
-            );
+            let row_time = RowTimes::of(c);
             for (component, column) in c.components().iter() {
                 let list = &column.list_array;
                 for row in 0..list.len() {
                     if list.is_null(row) {
                         continue;
                     }
-                    let t = (ep.as_ref().map(|v| v[row]), sa.as_ref().map(|v| v[row]));
+                    let t = row_time.at(row);
                     out.push((
                         entity.clone(),
                         component.to_string(),
@@ -203,5 +187,33 @@ impl Readback {
             .iter()
             .flat_map(|c| c.timelines().keys().map(|k| k.to_string()))
             .collect()
+    }
+}
+
+/// The `episode` and `sample` times of every row of one chunk (`None` where the chunk is not on
+/// that timeline).
+struct RowTimes {
+    episode: Option<Vec<i64>>,
+    sample: Option<Vec<i64>>,
+}
+
+impl RowTimes {
+    fn of(c: &Chunk) -> Self {
+        let times = |name: &'static str| {
+            c.timelines()
+                .get(&rerun::TimelineName::from_static_str(name))
+                .map(|t| t.times_raw().to_vec())
+        };
+        Self {
+            episode: times(paths::TIMELINE_EPISODE),
+            sample: times(paths::TIMELINE_SAMPLE),
+        }
+    }
+
+    fn at(&self, row: usize) -> RowTime {
+        (
+            self.episode.as_ref().map(|v| v[row]),
+            self.sample.as_ref().map(|v| v[row]),
+        )
     }
 }
