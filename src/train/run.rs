@@ -463,7 +463,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         debug_assert_eq!(step, state.step);
         let stage = state.train.stage_of(step, learned);
         let batch = Batch::new(&examples, &state.config, &device)?;
-        let weights = LossWeights::for_stage(state.config.variant, stage_enum(stage));
+        let mut weights = LossWeights::for_stage(state.config.variant, stage_enum(stage));
+        weights.kl_uniform *= state.train.kl_weight_at(step);
         let mut rng = ChaCha8Rng::seed_from_u64(step_seed(seed, step, MODEL_STREAM));
         let terms = compute_loss(&state.model, &state.config, &batch, &weights, &mut rng);
         if !terms.values.total.is_finite() {
@@ -481,9 +482,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
                 losses: format!("gradient norm {grad_norm}"),
             });
         }
-        state.model = state
-            .optim
-            .step(state.train.learning_rate, state.model, grads);
+        let lr = state.train.learning_rate_at(step);
+        state.model = state.optim.step(lr, state.model, grads);
         state.step = step + 1;
         window.add(&terms.values);
 
@@ -498,7 +498,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
                 step,
                 stage,
                 losses: window.means().into_iter().collect(),
-                lr: state.train.learning_rate,
+                lr,
                 grad_norm,
                 steps_per_s: window.timed_steps as f64 / secs.max(1e-9),
                 data_waited_fraction: waited as f64 / window.timed_steps.max(1) as f64,

@@ -16,10 +16,25 @@ pub struct TrainConfig {
     pub stage1_steps: u64,
     /// Examples per step.
     pub batch_size: usize,
-    /// Adam learning rate.
+    /// Adam learning rate: the peak, reached after `warmup_steps`.
     pub learning_rate: f64,
+    /// Learning rate at the last step; the rate falls from `learning_rate` to it on a cosine
+    /// after the warm-up. `None` (and checkpoints written before this field): constant rate.
+    #[serde(default)]
+    pub final_learning_rate: Option<f64>,
+    /// Steps of linear warm-up from `learning_rate / 10` (0: none).
+    #[serde(default)]
+    pub warmup_steps: u64,
     /// Global gradient-norm clip (all parameters together).
     pub clip_norm: f64,
+    /// Weight of KL(q(z|Y) ‖ uniform) after its warm-up (the reference's 1; checkpoints
+    /// written before this field read as 1).
+    #[serde(default = "one")]
+    pub kl_weight: f64,
+    /// Steps over which the KL weight rises linearly from 0 to `kl_weight` (KL annealing, so
+    /// the posterior can leave the uniform distribution before the KL pulls it back; 0: none).
+    #[serde(default)]
+    pub kl_warmup_steps: u64,
     /// Adam ε.
     pub adam_epsilon: f32,
     /// Racks per training scene (the paper trains on 2).
@@ -40,6 +55,10 @@ pub struct TrainConfig {
     pub queue_batches: usize,
 }
 
+fn one() -> f64 {
+    1.0
+}
+
 impl TrainConfig {
     /// The CPU default: batch 8, Adam lr 1e-4, clip 1e-3 (the reference's), 2-rack scenes,
     /// half the steps in stage 1, a checkpoint every 5 minutes.
@@ -49,7 +68,11 @@ impl TrainConfig {
             stage1_steps: steps / 2,
             batch_size: 8,
             learning_rate: 1e-4,
+            final_learning_rate: None,
+            warmup_steps: 0,
             clip_norm: 1e-3,
+            kl_weight: 1.0,
+            kl_warmup_steps: 0,
             adam_epsilon: 1e-8,
             racks: 2,
             data_dir: None,
@@ -72,6 +95,35 @@ impl TrainConfig {
         }
     }
 
+    /// The Adam learning rate of step `step` (0-based): linear warm-up from a tenth of the peak
+    /// over `warmup_steps`, then a cosine from the peak to `final_learning_rate` at the last
+    /// step, or the peak throughout when no final rate is set.
+    pub fn learning_rate_at(&self, step: u64) -> f64 {
+        let peak = self.learning_rate;
+        if step < self.warmup_steps {
+            let f = (step + 1) as f64 / self.warmup_steps as f64;
+            return peak * (0.1 + 0.9 * f);
+        }
+        match self.final_learning_rate {
+            None => peak,
+            Some(end) => {
+                let span = self.steps.saturating_sub(self.warmup_steps).max(1) as f64;
+                let t = ((step - self.warmup_steps) as f64 / span).min(1.0);
+                end + (peak - end) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        }
+    }
+
+    /// The factor on KL(q ‖ uniform) at step `step`: `kl_weight`, reached linearly from 0 over
+    /// `kl_warmup_steps`.
+    pub fn kl_weight_at(&self, step: u64) -> f64 {
+        if step < self.kl_warmup_steps {
+            self.kl_weight * step as f64 / self.kl_warmup_steps as f64
+        } else {
+            self.kl_weight
+        }
+    }
+
     /// Checks the numbers; the first problem as a sentence.
     pub fn validate(&self) -> Result<(), String> {
         let checks = [
@@ -81,7 +133,16 @@ impl TrainConfig {
                 self.learning_rate > 0.0 && self.learning_rate.is_finite(),
                 "learning rate must be positive",
             ),
+            (
+                self.final_learning_rate
+                    .is_none_or(|r| r > 0.0 && r.is_finite() && r <= self.learning_rate),
+                "final learning rate must be positive and at most the learning rate",
+            ),
             (self.clip_norm > 0.0, "clip norm must be positive"),
+            (
+                self.kl_weight >= 0.0 && self.kl_weight.is_finite(),
+                "KL weight must be finite and not negative",
+            ),
             (self.racks >= 1, "racks must be at least 1"),
             (
                 (0.0..=1.0).contains(&self.episode_share),
@@ -118,5 +179,52 @@ mod tests {
         assert!(c.validate().is_ok());
         let bad = TrainConfig { batch_size: 0, ..c };
         assert_eq!(bad.validate().unwrap_err(), "batch size must be at least 1");
+    }
+
+    #[test]
+    fn learning_rate_warms_up_then_follows_a_cosine_to_the_final_rate() {
+        let constant = TrainConfig::cpu_default(100);
+        assert_eq!(constant.learning_rate_at(0), 1e-4);
+        assert_eq!(constant.learning_rate_at(99), 1e-4);
+        let c = TrainConfig {
+            learning_rate: 1e-3,
+            final_learning_rate: Some(1e-5),
+            warmup_steps: 10,
+            ..TrainConfig::cpu_default(110)
+        };
+        assert!((c.learning_rate_at(0) - 1e-3 * 0.19).abs() < 1e-12);
+        assert!((c.learning_rate_at(9) - 1e-3).abs() < 1e-12);
+        assert!((c.learning_rate_at(10) - 1e-3).abs() < 1e-12);
+        // Half-way through the cosine: the mean of the two rates.
+        assert!((c.learning_rate_at(60) - (1e-3 + 1e-5) / 2.0).abs() < 1e-12);
+        assert!((c.learning_rate_at(110) - 1e-5).abs() < 1e-12);
+        let rates: Vec<f64> = (10..110).map(|s| c.learning_rate_at(s)).collect();
+        assert!(rates.windows(2).all(|w| w[1] <= w[0]), "{rates:?}");
+        let bad = TrainConfig {
+            final_learning_rate: Some(2e-3),
+            ..c
+        };
+        assert!(bad.validate().unwrap_err().contains("final learning rate"));
+    }
+
+    #[test]
+    fn kl_weight_rises_from_zero_over_its_warm_up() {
+        let c = TrainConfig {
+            kl_weight: 0.5,
+            kl_warmup_steps: 100,
+            ..TrainConfig::cpu_default(1000)
+        };
+        assert_eq!(c.kl_weight_at(0), 0.0);
+        assert!((c.kl_weight_at(50) - 0.25).abs() < 1e-12);
+        assert_eq!(c.kl_weight_at(100), 0.5);
+        assert_eq!(c.kl_weight_at(999), 0.5);
+        assert_eq!(TrainConfig::cpu_default(10).kl_weight_at(0), 1.0);
+        // A checkpoint written before the KL fields existed reads as the reference schedule.
+        let mut json = serde_json::to_value(TrainConfig::cpu_default(10)).unwrap();
+        let obj = json.as_object_mut().unwrap();
+        obj.remove("kl_weight");
+        obj.remove("kl_warmup_steps");
+        let old: TrainConfig = serde_json::from_value(json).unwrap();
+        assert_eq!((old.kl_weight, old.kl_warmup_steps), (1.0, 0));
     }
 }

@@ -39,12 +39,25 @@ pub struct TrainArgs {
     /// Examples per step.
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
-    /// Adam learning rate.
+    /// Adam learning rate (the peak, with --lr-final / --warmup-steps).
     #[arg(long, default_value_t = 1e-4)]
     pub lr: f64,
+    /// Learning rate at the last step: cosine decay from --lr after the warm-up (default:
+    /// constant --lr).
+    #[arg(long)]
+    pub lr_final: Option<f64>,
+    /// Steps of linear warm-up from --lr / 10.
+    #[arg(long, default_value_t = 0)]
+    pub warmup_steps: u64,
     /// Global gradient-norm clip.
     #[arg(long, default_value_t = 1e-3)]
     pub clip: f64,
+    /// Weight of KL(q(z|Y) ‖ uniform) (the reference: 1).
+    #[arg(long, default_value_t = 1.0)]
+    pub kl_weight: f64,
+    /// Steps over which the KL weight rises from 0 to --kl-weight (KL annealing).
+    #[arg(long, default_value_t = 0)]
+    pub kl_warmup_steps: u64,
     /// Steps of stage 1 (default: half of --steps).
     #[arg(long)]
     pub stage1_steps: Option<u64>,
@@ -111,7 +124,11 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<ExitCode> {
     train.stage1_steps = args.stage1_steps.unwrap_or(steps / 2);
     train.batch_size = args.batch;
     train.learning_rate = args.lr;
+    train.final_learning_rate = args.lr_final;
+    train.warmup_steps = args.warmup_steps;
     train.clip_norm = args.clip;
+    train.kl_weight = args.kl_weight;
+    train.kl_warmup_steps = args.kl_warmup_steps;
     train.racks = args.racks;
     train.data_dir = args.data.clone();
     train.episode_share = args.data_share;
