@@ -343,3 +343,21 @@ fn stdout_streams_a_decodable_recording() {
     assert!(rb.entities().contains(&paths::sample_placement(1)));
     assert!(rb.blueprint_messages > 0);
 }
+
+#[test]
+fn connect_without_a_viewer_fails_with_one_line_naming_the_url() {
+    // Nothing listens on port 1 of the loopback address: the gRPC connection is refused.
+    let url = "rerun+http://127.0.0.1:1/proxy";
+    let o = viz(&[
+        os(&recording("1rack.mcap")),
+        os("--connect"),
+        os(url),
+        os("--samples"),
+        os("2"),
+    ]);
+    assert!(!o.status.success(), "exit 0 with no viewer at {url}");
+    let err = stderr(&o);
+    let errors: Vec<&str> = err.lines().filter(|l| l.contains("error")).collect();
+    assert_eq!(errors.len(), 1, "{err}");
+    assert!(errors[0].contains("127.0.0.1:1"), "{err}");
+}

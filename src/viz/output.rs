@@ -54,10 +54,22 @@ pub enum OutputError {
         /// Why.
         source: std::io::Error,
     },
+    /// `--connect`: the viewer did not take the recording (not running, wrong URL, or it
+    /// stopped answering).
+    #[error("no Rerun viewer took the recording at {url} ({why}); start one with `rerun`, or use --save")]
+    Delivery {
+        /// The gRPC URL.
+        url: String,
+        /// What the SDK reported.
+        why: String,
+    },
     /// Logging failed.
     #[error(transparent)]
     Log(#[from] LogError),
 }
+
+/// How long `finish` waits for a `--connect` viewer to take everything logged.
+pub const CONNECT_FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);
 
 /// An open recording; [`Recording::finish`] finalises it (and renames the file for `Save`).
 /// Dropped without `finish`, a `Save` recording removes its temporary file and the target is
@@ -66,6 +78,8 @@ pub struct Recording {
     stream: Option<RecordingStream>,
     temp: Option<(tempfile::TempPath, PathBuf)>,
     in_memory: bool,
+    /// The viewer URL for `Output::Connect`: `finish` checks that the data got there.
+    connect_url: Option<String>,
 }
 
 /// The batcher settings: flush by size only (no time-based flushes), so chunking does not depend
@@ -139,10 +153,15 @@ impl Recording {
         };
         stream.set_log_time_enabled(false);
         log_static(&stream)?;
+        let connect_url = match output {
+            Output::Connect(url) => Some(url.clone()),
+            _ => None,
+        };
         Ok(Self {
             stream: Some(stream),
             temp,
             in_memory: false,
+            connect_url,
         })
     }
 
@@ -164,6 +183,7 @@ impl Recording {
                 stream: Some(stream),
                 temp: None,
                 in_memory: true,
+                connect_url: None,
             },
             storage,
         ))
@@ -191,9 +211,22 @@ impl Recording {
     }
 
     /// Finalise: flush, write the footer, and for `Save` rename the file over the target.
-    /// Returns the target path for `Save`.
+    /// Returns the target path for `Save`. For `Connect`, an error when the viewer did not take
+    /// the data within [`CONNECT_FLUSH_TIMEOUT`].
     pub fn finish(mut self) -> Result<Option<PathBuf>, OutputError> {
         if let Some(stream) = self.stream.take() {
+            if let Some(url) = self.connect_url.take() {
+                let flushed = stream.flush_with_timeout(CONNECT_FLUSH_TIMEOUT);
+                stream.disconnect();
+                drop(stream);
+                return match flushed {
+                    Ok(()) => Ok(None),
+                    Err(e) => Err(OutputError::Delivery {
+                        url,
+                        why: e.to_string(),
+                    }),
+                };
+            }
             stream.flush_blocking().ok();
             if !self.in_memory {
                 // Swapping the sink out finalises the file sink (footer) and joins its thread.
