@@ -4,6 +4,8 @@
 //! cycling 1..=3, seed 0). Scenes come straight from the generator (not filtered by the oracle),
 //! so the ground-truth row is an honest check of the geometry.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::time::Instant;
 
@@ -34,14 +36,8 @@ impl Row {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let get = |flag: &str, default: u64| -> u64 {
-        args.iter()
-            .position(|a| a == flag)
-            .and_then(|i| args.get(i + 1))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(default)
-    };
+    let flags = common::Flags::from_env();
+    let get = |flag: &str, default: u64| flags.get(flag, default);
     let scenes = get("--scenes", 200) as usize;
     println!("sim bench, built from {}", env!("CARGO_MANIFEST_DIR"));
     let fixed_racks = get("--racks", 0) as usize;

@@ -5,6 +5,8 @@
 //! (defaults: 20 batches of 8 examples, 256 points per object, 2-rack training scenes; 6 test
 //! scenes per rack count 1..=3, 16 oracle checks each at random perturbations of a target).
 
+mod common;
+
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -14,14 +16,8 @@ use taxposed::sim::{episode_for, training_sample, Oracle, SampleOptions, Split};
 use taxposed::train::pipeline::{step_rng, time_producer, Pipeline, PipelineConfig};
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let get = |flag: &str, default: u64| -> u64 {
-        args.iter()
-            .position(|a| a == flag)
-            .and_then(|i| args.get(i + 1))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(default)
-    };
+    let flags = common::Flags::from_env();
+    let get = |flag: &str, default: u64| flags.get(flag, default);
     let batches = get("--batches", 20);
     let batch = get("--batch", 8) as usize;
     let points = get("--points", 256) as usize;

@@ -93,7 +93,19 @@ pub fn random_action_motion(
         * Isometry3::translation(-centre.x, -centre.y, -centre.z)
 }
 
-fn centroid(points: &[Point3<f64>]) -> Point3<f64> {
+/// The pose change of the racks from Y to X: a uniform yaw about the vertical axis through
+/// `centre` (metres, world frame), then an xy shift of up to [`MAX_ANCHOR_SHIFT_M`] per axis.
+pub fn random_anchor_motion(rng: &mut impl Rng, centre: &Point3<f64>) -> Isometry3<f64> {
+    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+    let shift_x = rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M);
+    let shift_y = rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M);
+    Isometry3::translation(centre.x + shift_x, centre.y + shift_y, 0.0)
+        * Isometry3::rotation(Vector3::z() * yaw)
+        * Isometry3::translation(-centre.x, -centre.y, 0.0)
+}
+
+/// Mean of `points` (the origin for none).
+pub fn centroid(points: &[Point3<f64>]) -> Point3<f64> {
     let n = points.len().max(1) as f64;
     Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n)
 }
@@ -146,17 +158,7 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
     // X from Y.
     let world_from_mug_x_from_y =
         random_action_motion(rng, &centroid(&mug_points), MAX_ACTION_OFFSET_M);
-    let rack_centre = centroid(&rack_points);
-    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-    let shift = Vector3::new(
-        rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M),
-        rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M),
-        0.0,
-    );
-    let anchor_x_from_y =
-        Isometry3::translation(rack_centre.x + shift.x, rack_centre.y + shift.y, 0.0)
-            * Isometry3::rotation(Vector3::z() * yaw)
-            * Isometry3::translation(-rack_centre.x, -rack_centre.y, 0.0);
+    let anchor_x_from_y = random_anchor_motion(rng, &centroid(&rack_points));
     let t0 = world_from_mug_x_from_y;
     let t1 = anchor_x_from_y;
     let observed_action: Vec<Point3<f64>> = mug_points.iter().map(|p| t0 * p).collect();

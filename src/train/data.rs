@@ -7,13 +7,15 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::Point3;
 use rand::Rng;
 
 use crate::episode::{read_episode, Cloud, Observation, ReadOptions};
 use crate::model::training::TrainingExample;
 use crate::sim::augment::{add_noise, downsample, FPS_PROBABILITY, NOISE_SIGMA_M};
-use crate::sim::training::{random_action_motion, MAX_ACTION_OFFSET_M, MAX_ANCHOR_SHIFT_M};
+use crate::sim::training::{
+    centroid, random_action_motion, random_anchor_motion, MAX_ACTION_OFFSET_M,
+};
 use crate::sim::{training_sample, SampleOptions};
 use crate::train::pipeline::StepRng;
 
@@ -134,11 +136,6 @@ fn to_cloud(points: &[Point3<f64>]) -> Cloud {
     Cloud::from_points(points.iter().map(|p| p.cast::<f32>()).collect())
 }
 
-fn centroid(points: &[Point3<f64>]) -> Point3<f64> {
-    let n = points.len().max(1) as f64;
-    Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n)
-}
-
 /// An example from a recorded demo Y: each object downsampled to its budget (FPS or random),
 /// 1 mm noise, the mug moved by a uniform rotation and up to 0.5 m, the anchor by a random yaw
 /// and an xy shift; the ground truth is `T1 · T0⁻¹` (as in `sim::training_sample`).
@@ -153,13 +150,7 @@ pub fn example_from_demo(
     add_noise(&mut mug, NOISE_SIGMA_M, rng);
     add_noise(&mut racks, NOISE_SIGMA_M, rng);
     let t0 = random_action_motion(rng, &centroid(&mug), MAX_ACTION_OFFSET_M);
-    let c = centroid(&racks);
-    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-    let shift_x = rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M);
-    let shift_y = rng.random_range(-MAX_ANCHOR_SHIFT_M..=MAX_ANCHOR_SHIFT_M);
-    let t1 = Isometry3::translation(c.x + shift_x, c.y + shift_y, 0.0)
-        * Isometry3::rotation(Vector3::z() * yaw)
-        * Isometry3::translation(-c.x, -c.y, 0.0);
+    let t1 = random_anchor_motion(rng, &centroid(&racks));
     let observed_mug: Vec<Point3<f64>> = mug.iter().map(|p| t0 * p).collect();
     let observed_racks: Vec<Point3<f64>> = racks.iter().map(|p| t1 * p).collect();
     TrainingExample {
