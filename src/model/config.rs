@@ -82,32 +82,33 @@ pub struct ModelConfig {
 }
 
 impl ModelConfig {
-    /// The CPU default (`cpu-small`), chosen by measurement on this project's 2-core machine
-    /// (`cargo bench --bench model`): 192 points per object, width 128, k 12, edge convolutions
-    /// 32/32/64/128, ff 256, 4 heads. The DGCNN edge tensors `[B, N, k, C]` dominate the cost,
-    /// so points, k and edge channels were cut (the paper's edge channels cost 3.7× more at
-    /// K = 16); the width matters little. One training step (batch 8, encoder + prior +
-    /// decoder) took 1.4–2.1 s and K = 16 inference 0.35–0.55 s on a loaded machine, so a few
-    /// thousand steps fit in one to two hours.
+    /// The CPU default (`cpu-small`), the network shipped in `assets/`, chosen by measurement
+    /// on this project's 2-core machine: 160 points per object, width 96, k 12, edge
+    /// convolutions 32/32/64/96, ff 192, 4 heads, encoder width 16 with 16 ball neighbours. The
+    /// DGCNN edge tensors `[B, N, k, C]` dominate the cost, so points, k and edge channels were
+    /// cut. Measured with `taxposed train` (batch 8, data included, idle machine): 2.2 steps/s
+    /// in stage 1 and 1.15 in stage 2 (the prior adds two DGCNNs and two transformers), against
+    /// 1.45 / 0.77 at 192 points and width 128. One thread per run loses little (2.0 / 1.09
+    /// steps/s with two runs side by side), so the model and a baseline train at once.
     pub fn cpu_default() -> Self {
         Self {
             name: "cpu-small".into(),
             variant: Variant::LearnedPrior,
-            points_action: 192,
-            points_anchor: 192,
-            width: 128,
-            edge_channels: vec![32, 32, 64, 128],
+            points_action: 160,
+            points_anchor: 160,
+            width: 96,
+            edge_channels: vec![32, 32, 64, 96],
             k: 12,
             heads: 4,
-            ff: 256,
-            head_hidden: vec![256, 128, 64],
-            prior_hidden: vec![64, 64, 64, 128, 512],
-            encoder_width: 32,
+            ff: 192,
+            head_hidden: vec![128, 64, 32],
+            prior_hidden: vec![64, 64, 128, 256],
+            encoder_width: 16,
             sa1_ratio: 0.2,
             sa1_radius_m: 0.2,
             sa2_ratio: 0.25,
             sa2_radius_m: 0.4,
-            ball_neighbours: 32,
+            ball_neighbours: 16,
             gumbel_tau: 1.0,
         }
     }

@@ -104,6 +104,29 @@ pub fn random_anchor_motion(rng: &mut impl Rng, centre: &Point3<f64>) -> Isometr
         * Isometry3::translation(-centre.x, -centre.y, 0.0)
 }
 
+/// Y and X of one example from the demo clouds (metres, world frame): Y is `mug` and `racks`
+/// as given, X is `t0 · mug` and `t1 · racks` (point for point).
+pub fn demo_and_observation(
+    mug: &[Point3<f64>],
+    racks: &[Point3<f64>],
+    t0: &Isometry3<f64>,
+    t1: &Isometry3<f64>,
+) -> (Observation, Observation) {
+    let moved = |points: &[Point3<f64>], t: &Isometry3<f64>| -> Vec<Point3<f64>> {
+        points.iter().map(|p| t * p).collect()
+    };
+    (
+        Observation {
+            action: to_cloud(mug),
+            anchor: to_cloud(racks),
+        },
+        Observation {
+            action: to_cloud(&moved(mug, t0)),
+            anchor: to_cloud(&moved(racks, t1)),
+        },
+    )
+}
+
 /// Mean of `points` (the origin for none).
 pub fn centroid(points: &[Point3<f64>]) -> Point3<f64> {
     let n = points.len().max(1) as f64;
@@ -161,8 +184,6 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
     let anchor_x_from_y = random_anchor_motion(rng, &centroid(&rack_points));
     let t0 = world_from_mug_x_from_y;
     let t1 = anchor_x_from_y;
-    let observed_action: Vec<Point3<f64>> = mug_points.iter().map(|p| t0 * p).collect();
-    let observed_anchor: Vec<Point3<f64>> = rack_points.iter().map(|p| t1 * p).collect();
     let world_from_mug_observed = t0 * demo.world_from_mug;
     let targets = hangs
         .iter()
@@ -171,15 +192,10 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
             transform: t1 * h.world_from_mug * world_from_mug_observed.inverse(),
         })
         .collect();
+    let (demo, observation) = demo_and_observation(&mug_points, &rack_points, &t0, &t1);
     TrainingSample {
-        demo: Observation {
-            action: to_cloud(&mug_points),
-            anchor: to_cloud(&rack_points),
-        },
-        observation: Observation {
-            action: to_cloud(&observed_action),
-            anchor: to_cloud(&observed_anchor),
-        },
+        demo,
+        observation,
         placed_from_observed: t1 * t0.inverse(),
         targets,
     }

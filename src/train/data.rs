@@ -14,7 +14,7 @@ use crate::episode::{read_episode, Cloud, Observation, ReadOptions};
 use crate::model::training::TrainingExample;
 use crate::sim::augment::{add_noise, downsample, FPS_PROBABILITY, NOISE_SIGMA_M};
 use crate::sim::training::{
-    centroid, random_action_motion, random_anchor_motion, MAX_ACTION_OFFSET_M,
+    centroid, demo_and_observation, random_action_motion, random_anchor_motion, MAX_ACTION_OFFSET_M,
 };
 use crate::sim::{training_sample, SampleOptions};
 use crate::train::pipeline::StepRng;
@@ -132,10 +132,6 @@ fn to_f64(c: &Cloud) -> Vec<Point3<f64>> {
     c.points_m.iter().map(|p| p.cast::<f64>()).collect()
 }
 
-fn to_cloud(points: &[Point3<f64>]) -> Cloud {
-    Cloud::from_points(points.iter().map(|p| p.cast::<f32>()).collect())
-}
-
 /// An example from a recorded demo Y: each object downsampled to its budget (FPS or random),
 /// 1 mm noise, the mug moved by a uniform rotation and up to 0.5 m, the anchor by a random yaw
 /// and an xy shift; the ground truth is `T1 · T0⁻¹` (as in `sim::training_sample`).
@@ -151,17 +147,10 @@ pub fn example_from_demo(
     add_noise(&mut racks, NOISE_SIGMA_M, rng);
     let t0 = random_action_motion(rng, &centroid(&mug), MAX_ACTION_OFFSET_M);
     let t1 = random_anchor_motion(rng, &centroid(&racks));
-    let observed_mug: Vec<Point3<f64>> = mug.iter().map(|p| t0 * p).collect();
-    let observed_racks: Vec<Point3<f64>> = racks.iter().map(|p| t1 * p).collect();
+    let (demo, observation) = demo_and_observation(&mug, &racks, &t0, &t1);
     TrainingExample {
-        demo: Observation {
-            action: to_cloud(&mug),
-            anchor: to_cloud(&racks),
-        },
-        observation: Observation {
-            action: to_cloud(&observed_mug),
-            anchor: to_cloud(&observed_racks),
-        },
+        demo,
+        observation,
         placed_from_observed: t1 * t0.inverse(),
     }
 }
