@@ -157,6 +157,11 @@ fn bad_inputs_each_get_one_line_naming_the_file() {
             "",
             "declares 2399999999999999976 bytes",
         ),
+        (
+            fixture("bad_npz_shape_compressed.npz"),
+            "",
+            "declares 2399999999999999976 bytes",
+        ),
     ];
     for (path, topic, what) in &cases {
         let out = info(&[path], true);

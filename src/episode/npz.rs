@@ -105,10 +105,28 @@ fn npy_declared_bytes(npy: &[u8]) -> Option<u128> {
         .try_fold(item, |acc, d| acc.checked_mul(d.parse::<u128>().ok()?))
 }
 
+/// Deflate never expands data by more than about 1032:1, so a member of `compressed` bytes holds
+/// at most this many times as much.
+const MAX_DEFLATE_RATIO: u128 = 1100;
+/// Bytes of a deflated member inflated to read its NPY header (headers are a few hundred bytes).
+const NPY_HEADER_PREFIX: u64 = 64 * 1024;
+
+/// The first bytes of a deflated (method 8) member: enough for its NPY header.
+fn inflate_prefix(compressed: &[u8]) -> Vec<u8> {
+    use std::io::Read as _;
+    let mut head = Vec::new();
+    // A corrupt stream stops early; what was inflated is still parsed (and may not parse).
+    let _ = flate2::read::DeflateDecoder::new(compressed)
+        .take(NPY_HEADER_PREFIX)
+        .read_to_end(&mut head);
+    head
+}
+
 /// ndarray-npy allocates an array's full declared shape before reading its data, so a crafted
-/// shape aborts the process on allocation. For arrays stored uncompressed (`np.savez`, the
-/// TAX-Pose/NDF layout), check the declared size against the bytes the archive holds first.
-/// (Arrays compressed with `np.savez_compressed` cannot be checked this way.)
+/// shape aborts the process on allocation. Check every member's declared size first: a stored
+/// member (`np.savez`, the TAX-Pose/NDF layout) against the bytes the archive holds, a deflated
+/// one (`np.savez_compressed`) against its uncompressed size and the most its compressed bytes
+/// can inflate to.
 fn check_stored_shapes(bytes: &[u8]) -> Result<(), String> {
     // End of central directory: signature, then the directory's size and offset.
     let Some(eocd) = bytes.windows(4).rposition(|w| w == b"PK\x05\x06") else {
@@ -121,8 +139,9 @@ fn check_stored_shapes(bytes: &[u8]) -> Result<(), String> {
         if bytes.get(at..at + 4) != Some(b"PK\x01\x02") {
             return Ok(());
         }
-        let (Some(method), Some(size), Some(n), Some(e), Some(c), Some(local)) = (
+        let (Some(method), Some(compressed), Some(size), Some(n), Some(e), Some(c), Some(local)) = (
             u16_at(bytes, at + 10),
+            u32_at(bytes, at + 20),
             u32_at(bytes, at + 24),
             u16_at(bytes, at + 28),
             u16_at(bytes, at + 30),
@@ -134,20 +153,33 @@ fn check_stored_shapes(bytes: &[u8]) -> Result<(), String> {
         let name = String::from_utf8_lossy(bytes.get(at + 46..at + 46 + n).unwrap_or_default())
             .into_owned();
         at += 46 + n + e + c;
-        if method != 0 || size == u32::MAX as usize {
+        if (method != 0 && method != 8) || size == u32::MAX as usize {
             continue;
         }
         let (Some(ln), Some(le)) = (u16_at(bytes, local + 26), u16_at(bytes, local + 28)) else {
             continue;
         };
         let data = local + 30 + ln + le;
-        let Some(npy) = bytes.get(data..data.saturating_add(size).min(bytes.len())) else {
-            continue;
+        let (declared, holds) = if method == 0 {
+            let Some(npy) = bytes.get(data..data.saturating_add(size).min(bytes.len())) else {
+                continue;
+            };
+            (npy_declared_bytes(npy), size as u128)
+        } else {
+            let Some(stream) = bytes.get(data..data.saturating_add(compressed).min(bytes.len()))
+            else {
+                continue;
+            };
+            let most = (stream.len() as u128).saturating_mul(MAX_DEFLATE_RATIO);
+            (
+                npy_declared_bytes(&inflate_prefix(stream)),
+                most.min(size as u128),
+            )
         };
-        if let Some(declared) = npy_declared_bytes(npy) {
-            if declared > size as u128 {
+        if let Some(declared) = declared {
+            if declared > holds {
                 return Err(format!(
-                    "array {name} declares {declared} bytes of data but holds {size}"
+                    "array {name} declares {declared} bytes of data but holds at most {holds}"
                 ));
             }
         }
