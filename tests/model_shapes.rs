@@ -180,3 +180,19 @@ fn presets_validate_and_round_trip_through_json() {
     bad.heads = 5;
     assert!(bad.validate().unwrap_err().contains("heads"));
 }
+
+#[test]
+fn shipped_weights_are_the_cpu_small_preset() {
+    // `--config cpu-small` must rebuild the network in assets/, so the README's training
+    // command makes what is shipped.
+    let weights = Predictor::default_weights();
+    let shipped = taxposed::model::training::load_config(&weights).unwrap();
+    assert_eq!(shipped, ModelConfig::cpu_default());
+    let taxpose = weights.with_file_name("baselines").join("taxpose.bpk");
+    let baseline = taxposed::model::training::load_config(&taxpose).unwrap();
+    let expected = ModelConfig {
+        name: "cpu-small-taxpose".into(),
+        ..ModelConfig::cpu_default().with_variant_set(Variant::TaxPose)
+    };
+    assert_eq!(baseline, expected);
+}
