@@ -86,10 +86,12 @@ impl ModelConfig {
     /// on this project's 2-core machine: 160 points per object, width 96, k 12, edge
     /// convolutions 32/32/64/96, ff 192, 4 heads, encoder width 16 with 16 ball neighbours. The
     /// DGCNN edge tensors `[B, N, k, C]` dominate the cost, so points, k and edge channels were
-    /// cut. Measured with `taxposed train` (batch 8, data included, idle machine): 2.2 steps/s
-    /// in stage 1 and 1.15 in stage 2 (the prior adds two DGCNNs and two transformers), against
-    /// 1.45 / 0.77 at 192 points and width 128. One thread per run loses little (2.0 / 1.09
-    /// steps/s with two runs side by side), so the model and a baseline train at once.
+    /// cut. Measured with `taxposed train` (batch 8, data included, 30-step runs on an idle
+    /// machine): 2.2 steps/s in stage 1 and 1.15 in stage 2 (the prior adds two DGCNNs and two
+    /// transformers), against 1.45 / 0.77 at 192 points and width 128. One thread per run loses
+    /// little (2.0 / 1.09 steps/s with two runs side by side), so the model and a baseline
+    /// train at once. Over the shipped 100-minute run (one thread, other work beside it) stage 1
+    /// averaged 1.75 and stage 2 0.78 steps/s.
     pub fn cpu_default() -> Self {
         Self {
             name: "cpu-small".into(),
