@@ -69,7 +69,7 @@ fn run() -> Result<ExitCode> {
             errors: result.errors.clone(),
             timing_ms: timing,
         };
-        write_atomic(path, report.to_json().as_bytes())
+        taxposed::train::checkpoint::write_atomic(path, report.to_json().as_bytes())
             .with_context(|| format!("writing the report {}", path.display()))?;
     }
     if matches!(config.output, Output::Stdout) {
@@ -80,19 +80,6 @@ fn run() -> Result<ExitCode> {
     } else {
         ExitCode::FAILURE
     })
-}
-
-/// Write `bytes` to `path` through a temporary file in the same directory and a rename.
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => std::path::Path::new("."),
-    };
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
-    tmp.write_all(bytes)?;
-    tmp.as_file().sync_all().ok();
-    tmp.persist(path)?;
-    Ok(())
 }
 
 /// The error and its causes on one line, each cause only where its text is not already there
