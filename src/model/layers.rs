@@ -58,10 +58,54 @@ impl ConvBnRelu {
         let rows = x.shape().num_elements() / c_in.max(1);
         let h = self.linear.forward(x.reshape([rows, c_in]));
         let c_out = h.dims()[1];
-        let h = relu(self.norm.forward(h));
+        let h = relu(batch_norm_rows(&self.norm, h));
         let mut out = dims;
         out[D - 1] = c_out;
         h.reshape(out)
+    }
+}
+
+/// `norm` applied to `x`: `[rows, C]`, channels last, with the same parameters, statistics
+/// (biased batch variance) and running-average update as burn's `BatchNorm::forward`.
+///
+/// burn's batch norm wants channels in dimension 1 and moves them to the front with a
+/// transposing copy, forward and backward; on rows the statistics are plain column means, so
+/// none is needed. Training behaviour (batch statistics, running averages updated) is chosen as
+/// burn chooses it: an autodiff device and a layer not frozen.
+pub fn batch_norm_rows(norm: &BatchNorm, x: Tensor<2>) -> Tensor<2> {
+    let gamma = norm.gamma.val().unsqueeze_dim::<2>(0);
+    let beta = norm.beta.val().unsqueeze_dim::<2>(0);
+    if x.device().is_autodiff() && norm.training.is_enabled() {
+        let mean = x.clone().mean_dim(0);
+        let centred = x - mean.clone();
+        let variance = centred.clone().square().mean_dim(0);
+        let inv_std = variance.clone().add_scalar(norm.epsilon).sqrt().recip();
+        let out = centred * (inv_std * gamma) + beta;
+        let device = out.device();
+        let running = |state: &burn::module::RunningState<Tensor<1>>, batch: Tensor<2>| {
+            let old = state.value_sync().to_device(&device);
+            let batch = batch.detach().squeeze_dim::<1>(0);
+            state.update(
+                (old.mul_scalar(1.0 - norm.momentum) + batch.mul_scalar(norm.momentum)).detach(),
+            );
+        };
+        running(&norm.running_mean, mean);
+        running(&norm.running_var, variance);
+        out
+    } else {
+        let device = x.device();
+        let mean = norm
+            .running_mean
+            .value()
+            .to_device(&device)
+            .unsqueeze_dim::<2>(0);
+        let var = norm
+            .running_var
+            .value()
+            .to_device(&device)
+            .unsqueeze_dim::<2>(0);
+        let scale = var.add_scalar(norm.epsilon).sqrt().recip() * gamma;
+        (x - mean) * scale + beta
     }
 }
 
@@ -151,5 +195,72 @@ impl RefLayerNorm {
         let y = (x - mean) / std;
         y * self.gamma.val().unsqueeze_dims::<3>(&[0, 1])
             + self.beta.val().unsqueeze_dims::<3>(&[0, 1])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::module::RunningState;
+
+    /// A BatchNorm over `c` channels with the given γ, β and running statistics.
+    fn norm(c: usize, seed: u64, device: &Device) -> BatchNorm {
+        device.seed(seed);
+        let r =
+            |lo, hi| Tensor::<1>::random([c], burn::tensor::Distribution::Uniform(lo, hi), device);
+        let mut n = BatchNormConfig::new(c).init(device);
+        n.gamma = Param::from_tensor(r(0.5, 1.5));
+        n.beta = Param::from_tensor(r(-0.5, 0.5));
+        n.running_mean = RunningState::new(r(-0.2, 0.2));
+        n.running_var = RunningState::new(r(0.5, 2.0));
+        n
+    }
+
+    fn max_abs_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
+        (a - b).abs().max().into_scalar::<f32>()
+    }
+
+    #[test]
+    fn row_batch_norm_matches_burns_in_training_and_inference() {
+        let dev = Device::flex().autodiff();
+        let (rows, c) = (37, 5);
+        dev.seed(3);
+        let x = Tensor::<2>::random(
+            [rows, c],
+            burn::tensor::Distribution::Normal(1.0, 2.0),
+            &dev,
+        );
+        let w = Tensor::<2>::random(
+            [rows, c],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &dev,
+        );
+        let (ours, theirs) = (norm(c, 7, &dev), norm(c, 7, &dev));
+
+        // Training: output, input gradient, γ/β gradients and the running statistics.
+        let xa = x.clone().require_grad();
+        let ya = batch_norm_rows(&ours, xa.clone());
+        let ga = (ya.clone() * w.clone()).sum().backward();
+        let xb = x.clone().require_grad();
+        let yb = theirs.forward(xb.clone());
+        let gb = (yb.clone() * w).sum().backward();
+        assert!(max_abs_diff(ya, yb) < 1e-5);
+        let grad = |t: &Tensor<2>, g| t.grad(g).expect("gradient");
+        assert!(max_abs_diff(grad(&xa, &ga), grad(&xb, &gb)) < 1e-4);
+        let pgrad = |p: &Param<Tensor<1>>, g| p.val().grad(g).expect("gradient");
+        assert!(max_abs_diff(pgrad(&ours.gamma, &ga), pgrad(&theirs.gamma, &gb)) < 1e-4);
+        assert!(max_abs_diff(pgrad(&ours.beta, &ga), pgrad(&theirs.beta, &gb)) < 1e-4);
+        let stat = |s: &RunningState<Tensor<1>>| s.value_sync();
+        assert!(max_abs_diff(stat(&ours.running_mean), stat(&theirs.running_mean)) < 1e-6);
+        assert!(max_abs_diff(stat(&ours.running_var), stat(&theirs.running_var)) < 1e-6);
+        // The update moved them (momentum 0.1 towards the batch's mean ≈ 1, variance ≈ 4).
+        assert!(stat(&ours.running_var).mean().into_scalar::<f32>() > 1.3);
+
+        // Inference (no autodiff): the running statistics.
+        let plain = Device::flex();
+        let (ours, theirs) = (norm(c, 9, &plain), norm(c, 9, &plain));
+        let x = x.inner();
+        let d = max_abs_diff(batch_norm_rows(&ours, x.clone()), theirs.forward(x));
+        assert!(d < 1e-5, "{d}");
     }
 }
