@@ -182,6 +182,7 @@ fn main() {
             points_action: 1024,
             points_anchor: 1024,
             augment: true,
+            mug_pose: Default::default(),
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut times = Vec::new();

@@ -27,6 +27,7 @@ fn main() {
         points_action: points,
         points_anchor: points,
         augment: true,
+        mug_pose: Default::default(),
     };
 
     let make = move |_step: u64, rng: &mut taxposed::train::pipeline::StepRng| {

@@ -97,6 +97,38 @@ fn eval_prints_the_table_and_writes_the_report() {
         .as_str()
         .unwrap()
         .contains("test"));
+    assert_eq!(r["mug_pose"], "arbitrary");
+}
+
+#[test]
+fn upright_test_scenes_are_named_and_recorded_and_bad_poses_are_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let report = tmp.path().join("eval.json");
+    let eval = |pose: &str, report: &Path| {
+        Command::new(bin())
+            .args(["eval", "--racks", "2", "--episodes", "1", "--samples", "2"])
+            .args(["--quiet", "--mug-pose", pose, "--model"])
+            .arg(&weights)
+            .arg("--report")
+            .arg(report)
+            .output()
+            .unwrap()
+    };
+    let o = eval("upright", &report);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["mug_pose"], "upright");
+    let name = r["cells"][0]["episodes"][0]["name"].as_str().unwrap();
+    assert!(name.ends_with("-upright"), "{name}");
+
+    let bad = tmp.path().join("bad.json");
+    let o = eval("sideways", &bad);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("sideways") && err.contains("upright"), "{err}");
+    assert!(!bad.exists());
 }
 
 #[test]

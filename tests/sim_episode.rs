@@ -4,7 +4,9 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use taxposed::episode::EpisodeKind;
-use taxposed::sim::{episode_for, training_sample, SampleOptions, SimError, Split};
+use taxposed::sim::{
+    episode_for, episode_with_pose, training_sample, MugPose, SampleOptions, SimError, Split,
+};
 
 #[test]
 fn episodes_are_deterministic_and_splits_differ() {
@@ -82,9 +84,48 @@ fn training_samples_clamp_out_of_range_options() {
         points_action: 0,
         points_anchor: 64,
         augment: false,
+        mug_pose: Default::default(),
     };
     let s = training_sample(&mut rng, &opts);
     assert_eq!(s.observation.action.len(), 1);
     assert_eq!(s.observation.anchor.len(), 64);
     assert!(!s.targets.is_empty() && s.targets.len() <= 2);
+}
+
+#[test]
+fn upright_episodes_stand_the_mug_on_the_table_in_the_same_scene() {
+    for seed in [2, 5] {
+        let arbitrary = episode_for(2, seed, Split::Test).expect("episode");
+        let upright = episode_with_pose(2, seed, Split::Test, MugPose::Upright).expect("episode");
+        assert_eq!(upright.name, format!("{}-upright", arbitrary.name));
+        // The same scene: the racks do not move, the mug shape is the same.
+        assert_eq!(upright.meshes.anchor, arbitrary.meshes.anchor);
+        let mug = &upright.meshes.action[0].vertices_m;
+        assert_eq!(mug.len(), arbitrary.meshes.action[0].vertices_m.len());
+        // Standing: its bottom 5 mm above the table, and the bottom is a horizontal disk
+        // (several vertices at the lowest height, spread over centimetres). A tilted mug has
+        // a single lowest rim point.
+        let low_z = mug.iter().map(|p| p.z).fold(f32::INFINITY, f32::min);
+        assert!((low_z - 0.005).abs() < 1e-4, "lowest point at {low_z} m");
+        let bottom: Vec<_> = mug.iter().filter(|p| p.z < low_z + 1e-4).collect();
+        let spread = bottom
+            .iter()
+            .flat_map(|a| {
+                bottom
+                    .iter()
+                    .map(move |b| ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt())
+            })
+            .fold(0.0f32, f32::max);
+        assert!(
+            bottom.len() >= 8 && spread > 0.03,
+            "{} bottom vertices over {spread} m",
+            bottom.len()
+        );
+        let arb = &arbitrary.meshes.action[0].vertices_m;
+        let arb_low = arb.iter().map(|p| p.z).fold(f32::INFINITY, f32::min);
+        assert!(arb.iter().filter(|p| p.z < arb_low + 1e-4).count() < bottom.len());
+        // Still a complete episode: X, Y and every peg's target.
+        assert!(!upright.observation.action.is_empty() && upright.demo.is_some());
+        assert_eq!(upright.targets.len(), arbitrary.targets.len());
+    }
 }

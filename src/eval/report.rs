@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::eval::metrics::{EpisodeScore, Summary};
+use crate::sim::MugPose;
 
 /// Format string of [`EvalReport`]; changes when a field's meaning changes.
 pub const EVAL_REPORT_FORMAT: &str = "taxposed.eval/1";
@@ -45,6 +46,9 @@ pub struct EvalReport {
     pub seed: u64,
     /// Samples per episode, K.
     pub samples: usize,
+    /// How the test scenes pose the mug (reports written before this field: arbitrary).
+    #[serde(default)]
+    pub mug_pose: MugPose,
     /// The models evaluated.
     pub models: Vec<ModelInfo>,
     /// The table: one summary per (model, racks).
@@ -104,6 +108,7 @@ mod tests {
         let report = EvalReport {
             format: EVAL_REPORT_FORMAT.into(),
             seed: 1,
+            mug_pose: MugPose::Arbitrary,
             samples: 1,
             models: vec![ModelInfo {
                 label: "m".into(),

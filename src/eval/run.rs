@@ -19,7 +19,7 @@ use crate::eval::metrics::{
 use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
 use crate::infer::Predictor;
 use crate::model::{ModelError, Variant};
-use crate::sim::{episode_for, Oracle, SimError, Split};
+use crate::sim::{episode_with_pose, MugPose, Oracle, SimError, Split};
 
 /// Errors of an evaluation.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +58,8 @@ pub struct EvalOptions {
     pub episodes: usize,
     /// Samples per scene, K.
     pub samples: usize,
+    /// How the test scenes pose the mug (the paper's setting: arbitrary).
+    pub mug_pose: MugPose,
     /// Scene i of a rack count is `episode_for(racks, seed + i, Split::Test)`; predictions use
     /// seed `seed + i` as well.
     pub seed: u64,
@@ -171,10 +173,12 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
     for &racks in &opts.racks {
         let scenes: Vec<Episode> = parallel_map(opts.episodes, opts.threads, |i| {
             let seed = opts.seed + i as u64;
-            episode_for(racks, seed, Split::Test).map_err(|source| EvalError::Scene {
-                racks,
-                seed,
-                source,
+            episode_with_pose(racks, seed, Split::Test, opts.mug_pose).map_err(|source| {
+                EvalError::Scene {
+                    racks,
+                    seed,
+                    source,
+                }
             })
         })?;
         // Predictions: all models, all scenes (main thread).
@@ -282,6 +286,7 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
         format: EVAL_REPORT_FORMAT.into(),
         seed: opts.seed,
         samples: opts.samples,
+        mug_pose: opts.mug_pose,
         models: models
             .iter()
             .map(|m| ModelInfo {

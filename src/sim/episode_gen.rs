@@ -15,7 +15,7 @@ use super::glam_convert::vec_from_point;
 use super::oracle::Oracle;
 use super::scene::{Scene, MAX_RACKS};
 use super::surface_mesh::SurfaceMesh;
-use super::training::{random_action_motion, MAX_ACTION_OFFSET_M};
+use super::training::{action_motion, MugPose, MAX_ACTION_OFFSET_M};
 use super::SimError;
 use crate::episode::{Cloud, Episode, EpisodeKind, MeshObject, Meshes, Observation, Target};
 
@@ -73,12 +73,14 @@ pub fn episode_rng(racks: usize, seed: u64, split: Split) -> ChaCha8Rng {
     rng
 }
 
-/// A random observation pose of the mug: a uniform rotation and up to 0.5 m from the demo
-/// pose, above the table and clear of the racks' boxes (best effort).
+/// A random observation pose of the mug (by `pose`: a uniform rotation, or upright at a uniform
+/// yaw; up to 0.5 m from the demo pose), above the table and clear of the racks' boxes (best
+/// effort).
 fn observation_pose(
     rng: &mut impl Rng,
     scene: &Scene,
     world_from_mug_demo: &Isometry3<f64>,
+    pose: MugPose,
 ) -> Isometry3<f64> {
     let rack_boxes: Vec<Aabb> = scene
         .rack_meshes()
@@ -91,7 +93,7 @@ fn observation_pose(
     let com = world_from_mug_demo * scene.mug.center_of_mass_m;
     let mut fallback = None;
     for _ in 0..200 {
-        let motion = random_action_motion(rng, &com, MAX_ACTION_OFFSET_M);
+        let motion = action_motion(rng, pose, world_from_mug_demo, &com, MAX_ACTION_OFFSET_M);
         let pose = motion * world_from_mug_demo;
         let Some((lo, hi)) = scene.mug.mesh.transformed(&pose).aabb_m() else {
             break;
@@ -119,6 +121,18 @@ fn cloud(points: &[Point3<f64>], budget: usize, rng: &mut impl Rng) -> Cloud {
 /// (`rack{i}/peg{k}`, cross-poses from X_A), meshes of the mug (`mug`) and racks (`rack{i}`) in
 /// the observation pose. The demo passes the oracle; scenes whose demo does not are redrawn.
 pub fn episode_for(racks: usize, seed: u64, split: Split) -> Result<Episode, SimError> {
+    episode_with_pose(racks, seed, split, MugPose::Arbitrary)
+}
+
+/// [`episode_for`] with the mug posed in X by `pose`. The scenes (mug and racks) are the same
+/// for both poses of one (`racks`, `seed`, `split`); upright episodes are named with an
+/// `-upright` suffix.
+pub fn episode_with_pose(
+    racks: usize,
+    seed: u64,
+    split: Split,
+    pose: MugPose,
+) -> Result<Episode, SimError> {
     if racks == 0 || racks > MAX_RACKS {
         return Err(SimError::InvalidParameter(format!(
             "racks must be 1..={MAX_RACKS}, got {racks}"
@@ -129,7 +143,8 @@ pub fn episode_for(racks: usize, seed: u64, split: Split) -> Result<Episode, Sim
         let scene = Scene::generate(&mut rng, racks)?;
         let hangs = scene.hangs();
         let demo = &hangs[rng.random_range(0..hangs.len())];
-        let world_from_mug_observed = observation_pose(&mut rng, &scene, &demo.world_from_mug);
+        let world_from_mug_observed =
+            observation_pose(&mut rng, &scene, &demo.world_from_mug, pose);
         let rack_meshes = scene.rack_meshes();
         let mug_observed = scene.mug.mesh.transformed(&world_from_mug_observed);
         let meshes = Meshes {
@@ -181,7 +196,10 @@ pub fn episode_for(racks: usize, seed: u64, split: Split) -> Result<Episode, Sim
             action: cloud(&demo_mug, EPISODE_POINTS_ACTION, &mut rng),
             anchor: cloud(&demo_racks, EPISODE_POINTS_ANCHOR, &mut rng),
         };
-        let name = episode_name(racks, seed, split);
+        let name = match pose {
+            MugPose::Arbitrary => episode_name(racks, seed, split),
+            MugPose::Upright => format!("{}-upright", episode_name(racks, seed, split)),
+        };
         return Ok(Episode {
             source: PathBuf::from(format!("{name}.mcap")),
             name,

@@ -24,9 +24,9 @@ pub mod scene;
 pub mod surface_mesh;
 pub mod training;
 
-pub use episode_gen::{episode_for, episode_name, Split};
+pub use episode_gen::{episode_for, episode_name, episode_with_pose, Split};
 pub use oracle::{Failure, Oracle, Outcome};
-pub use training::{training_sample, SampleOptions, TrainingSample};
+pub use training::{training_sample, MugPose, SampleOptions, TrainingSample};
 
 /// What can go wrong in the sim. Displayed as one line.
 #[derive(Debug, thiserror::Error)]

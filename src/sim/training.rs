@@ -34,6 +34,8 @@ pub struct SampleOptions {
     /// Occlusion (p = 0.8 per object), FPS-or-random downsampling and 1 mm noise when true;
     /// no occlusion, farthest-point downsampling and no noise when false.
     pub augment: bool,
+    /// How the mug is posed in X.
+    pub mug_pose: MugPose,
 }
 
 impl Default for SampleOptions {
@@ -43,6 +45,7 @@ impl Default for SampleOptions {
             points_action: 512,
             points_anchor: 512,
             augment: true,
+            mug_pose: MugPose::Arbitrary,
         }
     }
 }
@@ -91,6 +94,83 @@ pub fn random_action_motion(
     let offset = random_direction(rng) * rng.random_range(0.0..=max_offset_m);
     Isometry3::from_parts(Translation3::from(centre.coords + offset), rotation)
         * Isometry3::translation(-centre.x, -centre.y, -centre.z)
+}
+
+/// How the mug is posed in the observation X (NDF's two evaluation settings).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MugPose {
+    /// A uniform random rotation (SO(3)) and an offset of up to 0.5 m in any direction: the
+    /// paper's augmentation and test setting.
+    #[default]
+    Arbitrary,
+    /// Standing upright (mug +z up) on the table, 5 mm above it, at a uniform random yaw, up to
+    /// 0.5 m from the demo in the horizontal plane: the relative rotation to the racks is a yaw.
+    Upright,
+}
+
+impl MugPose {
+    /// `arbitrary` | `upright`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Arbitrary => "arbitrary",
+            Self::Upright => "upright",
+        }
+    }
+}
+
+impl std::str::FromStr for MugPose {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "arbitrary" => Ok(Self::Arbitrary),
+            "upright" => Ok(Self::Upright),
+            other => Err(format!("unknown mug pose {other:?} (arbitrary, upright)")),
+        }
+    }
+}
+
+/// Height of the upright mug's bottom above the table, metres.
+pub const UPRIGHT_LIFT_M: f64 = 0.005;
+
+/// The pose change of the mug from Y (hanging at `world_from_mug_demo`) to an upright X: the mug
+/// frame's +z up, its bottom [`UPRIGHT_LIFT_M`] above the table, a uniform yaw, and its origin
+/// a uniform distance in [0, `max_offset_m`] from `centre` (metres, world frame) along a
+/// uniform horizontal direction.
+pub fn upright_action_motion(
+    rng: &mut impl Rng,
+    world_from_mug_demo: &Isometry3<f64>,
+    centre: &Point3<f64>,
+    max_offset_m: f64,
+) -> Isometry3<f64> {
+    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+    let heading = rng.random_range(0.0..std::f64::consts::TAU);
+    let offset_m = rng.random_range(0.0..=max_offset_m);
+    let world_from_mug_observed = Isometry3::from_parts(
+        Translation3::new(
+            centre.x + offset_m * heading.cos(),
+            centre.y + offset_m * heading.sin(),
+            UPRIGHT_LIFT_M,
+        ),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+    );
+    world_from_mug_observed * world_from_mug_demo.inverse()
+}
+
+/// The mug's pose change from Y to X for `pose`: [`random_action_motion`] about `centre` or
+/// [`upright_action_motion`] from `world_from_mug_demo`.
+pub fn action_motion(
+    rng: &mut impl Rng,
+    pose: MugPose,
+    world_from_mug_demo: &Isometry3<f64>,
+    centre: &Point3<f64>,
+    max_offset_m: f64,
+) -> Isometry3<f64> {
+    match pose {
+        MugPose::Arbitrary => random_action_motion(rng, centre, max_offset_m),
+        MugPose::Upright => upright_action_motion(rng, world_from_mug_demo, centre, max_offset_m),
+    }
 }
 
 /// The pose change of the racks from Y to X: a uniform yaw about the vertical axis through
@@ -179,8 +259,13 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
     }
 
     // X from Y.
-    let world_from_mug_x_from_y =
-        random_action_motion(rng, &centroid(&mug_points), MAX_ACTION_OFFSET_M);
+    let world_from_mug_x_from_y = action_motion(
+        rng,
+        opts.mug_pose,
+        &demo.world_from_mug,
+        &centroid(&mug_points),
+        MAX_ACTION_OFFSET_M,
+    );
     let anchor_x_from_y = random_anchor_motion(rng, &centroid(&rack_points));
     let t0 = world_from_mug_x_from_y;
     let t1 = anchor_x_from_y;
@@ -216,6 +301,7 @@ mod tests {
                 points_action: 256,
                 points_anchor: 384,
                 augment: true,
+                mug_pose: Default::default(),
             };
             let s = training_sample(&mut rng, &opts);
             assert_eq!(s.observation.action.len(), 256);
@@ -250,6 +336,37 @@ mod tests {
                     |target| (target.transform.to_homogeneous() - t.to_homogeneous()).norm() < 1e-6
                 ));
         }
+    }
+
+    #[test]
+    fn upright_motion_stands_the_mug_up_within_reach() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let centre = Point3::new(0.3, -0.2, 0.2);
+        for _ in 0..50 {
+            let world_from_mug_demo =
+                Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.15), random_rotation(&mut rng));
+            let t0 = upright_action_motion(&mut rng, &world_from_mug_demo, &centre, 0.5);
+            let world_from_mug = t0 * world_from_mug_demo;
+            let up = world_from_mug.rotation * Vector3::z();
+            assert!((up - Vector3::z()).norm() < 1e-9, "mug axis {up:?}");
+            let t = world_from_mug.translation.vector;
+            assert!((t.z - UPRIGHT_LIFT_M).abs() < 1e-12);
+            assert!(((t.x - centre.x).powi(2) + (t.y - centre.y).powi(2)).sqrt() <= 0.5 + 1e-12);
+        }
+        // Training samples with upright mugs keep the point-for-point ground truth.
+        let opts = SampleOptions {
+            racks: 2,
+            points_action: 64,
+            points_anchor: 64,
+            augment: true,
+            mug_pose: MugPose::Upright,
+        };
+        let s = training_sample(&mut rng, &opts);
+        let t = s.placed_from_observed;
+        assert!(s
+            .targets
+            .iter()
+            .any(|target| (target.transform.to_homogeneous() - t.to_homogeneous()).norm() < 1e-6));
     }
 
     #[test]

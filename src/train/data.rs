@@ -170,6 +170,7 @@ mod tests {
                 points_action: 64,
                 points_anchor: 96,
                 augment: true,
+                mug_pose: Default::default(),
             },
         );
         let ex = example_from_demo(&s.demo, 32, 48, &mut rng);
@@ -195,6 +196,7 @@ mod tests {
                 points_action: 32,
                 points_anchor: 32,
                 augment: true,
+                mug_pose: Default::default(),
             },
             demos: None,
             episode_share: 0.0,

@@ -22,7 +22,7 @@ use crate::model::training::{
     LossWeights, Stage,
 };
 use crate::model::{ModelConfig, ModelError, TaxPoseD, Variant};
-use crate::sim::{episode_for, SampleOptions, Split};
+use crate::sim::{episode_with_pose, SampleOptions, Split};
 use crate::train::checkpoint::{Checkpoints, LogWindow, Manifest, CHECKPOINT_FORMAT, RNG_SCHEME};
 use crate::train::data::{Demos, ExampleMaker};
 use crate::train::log::{JsonlLog, LogRecord};
@@ -407,10 +407,11 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         None => None,
     };
     let scene = if snapshots_on {
-        Some(episode_for(
+        Some(episode_with_pose(
             state.train.racks,
             SNAPSHOT_SCENE_SEED,
             Split::Train,
+            state.train.mug_pose,
         )?)
     } else {
         None
@@ -426,6 +427,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
             points_action: state.config.points_action,
             points_anchor: state.config.points_anchor,
             augment: true,
+            mug_pose: state.train.mug_pose,
         },
         demos,
         episode_share: state.train.episode_share,

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use crate::sim::MugPose;
+
 /// Everything about a training run besides the model's sizes. Stored in every checkpoint, so a
 /// resumed run goes on with the same schedule.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -39,6 +41,10 @@ pub struct TrainConfig {
     pub adam_epsilon: f32,
     /// Racks per training scene (the paper trains on 2).
     pub racks: usize,
+    /// How sim examples pose the mug in X (checkpoints written before this field read as
+    /// the paper's arbitrary poses).
+    #[serde(default)]
+    pub mug_pose: MugPose,
     /// Episode files (with a demo Y) to draw examples from besides the sim (`--data DIR`).
     pub data_dir: Option<PathBuf>,
     /// Share of examples taken from `data_dir` when it is given, in [0, 1].
@@ -75,6 +81,7 @@ impl TrainConfig {
             kl_warmup_steps: 0,
             adam_epsilon: 1e-8,
             racks: 2,
+            mug_pose: MugPose::Arbitrary,
             data_dir: None,
             episode_share: 0.5,
             checkpoint_every_s: 300.0,

@@ -8,6 +8,7 @@ use anyhow::Context as _;
 use taxposed::eval::run::{evaluate, EvalModel, EvalOptions};
 use taxposed::eval::table::format_table;
 use taxposed::infer::Predictor;
+use taxposed::sim::MugPose;
 
 /// Arguments of `taxposed eval`.
 #[derive(clap::Args, Debug)]
@@ -28,6 +29,10 @@ pub struct EvalArgs {
     /// First test-scene seed (scene i is `episode_for(racks, seed + i, Split::Test)`).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// How the test scenes pose the mug: `arbitrary` (a uniform rotation, the paper's
+    /// setting) or `upright` (standing on the table at a random yaw).
+    #[arg(long, default_value = "arbitrary")]
+    pub mug_pose: MugPose,
     /// Write the JSON report (table rows and every sample's score) here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -65,6 +70,7 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         racks: args.racks.clone(),
         episodes: args.episodes,
         samples: args.samples,
+        mug_pose: args.mug_pose,
         seed: args.seed,
         threads: args.threads,
         verbose: !args.quiet,

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use taxposed::sim::scene::MAX_RACKS;
-use taxposed::sim::{episode_for, Split};
+use taxposed::sim::{episode_with_pose, MugPose, Split};
 
 /// Arguments of `taxposed gen` (as typed; see [`GenConfig`] for the checked values).
 #[derive(clap::Args, Debug)]
@@ -27,6 +27,10 @@ pub struct GenArgs {
     /// training data.
     #[arg(long, value_enum, default_value_t = SplitArg::Test)]
     pub split: SplitArg,
+    /// How the observation poses the mug: `arbitrary` (a uniform rotation) or `upright`
+    /// (standing on the table at a random yaw).
+    #[arg(long, default_value = "arbitrary")]
+    pub mug_pose: MugPose,
 }
 
 /// `--split` values.
@@ -51,6 +55,8 @@ pub struct GenConfig {
     pub out: PathBuf,
     /// Random stream.
     pub split: Split,
+    /// The mug's pose in X.
+    pub mug_pose: MugPose,
 }
 
 impl GenArgs {
@@ -85,6 +91,7 @@ impl GenArgs {
                 SplitArg::Train => Split::Train,
                 SplitArg::Test => Split::Test,
             },
+            mug_pose: self.mug_pose,
         })
     }
 }
@@ -102,13 +109,14 @@ pub fn run(args: GenArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("--out directory {} is not writable", out.display()))?;
     for i in 0..config.episodes {
         let seed = config.seed + i as u64;
-        let mut episode = episode_for(config.racks, seed, config.split).with_context(|| {
-            format!(
-                "generating {} racks, seed {seed} ({})",
-                config.racks,
-                config.split.as_str()
-            )
-        })?;
+        let mut episode = episode_with_pose(config.racks, seed, config.split, config.mug_pose)
+            .with_context(|| {
+                format!(
+                    "generating {} racks, seed {seed} ({})",
+                    config.racks,
+                    config.split.as_str()
+                )
+            })?;
         let path = out.join(format!("{}.mcap", episode.name));
         episode.source = path.clone();
         taxposed::episode::write_mcap(&path, &episode)?;

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use taxposed::model::{ModelConfig, Variant};
+use taxposed::sim::MugPose;
 use taxposed::train::run::{run, RunOptions};
 use taxposed::train::schedule::TrainConfig;
 
@@ -64,6 +65,10 @@ pub struct TrainArgs {
     /// Racks per training scene.
     #[arg(long, default_value_t = 2)]
     pub racks: usize,
+    /// How sim examples pose the mug in X: `arbitrary` (a uniform rotation, the paper's
+    /// augmentation) or `upright` (standing on the table at a random yaw).
+    #[arg(long, default_value = "arbitrary")]
+    pub mug_pose: MugPose,
     /// Seconds between checkpoints.
     #[arg(long, default_value_t = 300.0)]
     pub checkpoint_every_s: f64,
@@ -130,6 +135,7 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<ExitCode> {
     train.kl_weight = args.kl_weight;
     train.kl_warmup_steps = args.kl_warmup_steps;
     train.racks = args.racks;
+    train.mug_pose = args.mug_pose;
     train.data_dir = args.data.clone();
     train.episode_share = args.data_share;
     train.checkpoint_every_s = args.checkpoint_every_s;
