@@ -56,12 +56,17 @@ impl Split {
     }
 }
 
-/// The episode's name, e.g. `3racks-0007` (train) or `3racks-test-0007` (test).
-pub fn episode_name(racks: usize, seed: u64, split: Split) -> String {
+/// The episode's name, e.g. `3racks-0007` (train) or `3racks-test-0007` (test), with an
+/// `-upright` suffix when the mug stands upright (`3racks-test-0007-upright`).
+pub fn episode_name(racks: usize, seed: u64, split: Split, pose: MugPose) -> String {
     let noun = if racks == 1 { "rack" } else { "racks" };
-    match split {
+    let base = match split {
         Split::Train => format!("{racks}{noun}-{seed:04}"),
         Split::Test => format!("{racks}{noun}-test-{seed:04}"),
+    };
+    match pose {
+        MugPose::Arbitrary => base,
+        MugPose::Upright => format!("{base}-{}", pose.as_str()),
     }
 }
 
@@ -125,8 +130,7 @@ pub fn episode_for(racks: usize, seed: u64, split: Split) -> Result<Episode, Sim
 }
 
 /// [`episode_for`] with the mug posed in X by `pose`. The scenes (mug and racks) are the same
-/// for both poses of one (`racks`, `seed`, `split`); upright episodes are named with an
-/// `-upright` suffix.
+/// for both poses of one (`racks`, `seed`, `split`); see [`episode_name`] for the name.
 pub fn episode_with_pose(
     racks: usize,
     seed: u64,
@@ -196,10 +200,7 @@ pub fn episode_with_pose(
             action: cloud(&demo_mug, EPISODE_POINTS_ACTION, &mut rng),
             anchor: cloud(&demo_racks, EPISODE_POINTS_ANCHOR, &mut rng),
         };
-        let name = match pose {
-            MugPose::Arbitrary => episode_name(racks, seed, split),
-            MugPose::Upright => format!("{}-upright", episode_name(racks, seed, split)),
-        };
+        let name = episode_name(racks, seed, split, pose);
         return Ok(Episode {
             source: PathBuf::from(format!("{name}.mcap")),
             name,

@@ -110,7 +110,10 @@ pub enum MugPose {
 }
 
 impl MugPose {
-    /// `arbitrary` | `upright`.
+    /// Every pose, in the order `--mug-pose` lists them.
+    pub const ALL: [Self; 2] = [Self::Arbitrary, Self::Upright];
+
+    /// `arbitrary` | `upright` (as on the command line and in reports).
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Arbitrary => "arbitrary",
@@ -123,11 +126,13 @@ impl std::str::FromStr for MugPose {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "arbitrary" => Ok(Self::Arbitrary),
-            "upright" => Ok(Self::Upright),
-            other => Err(format!("unknown mug pose {other:?} (arbitrary, upright)")),
-        }
+        Self::ALL
+            .into_iter()
+            .find(|p| p.as_str() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Self::ALL.iter().map(|p| p.as_str()).collect();
+                format!("unknown mug pose {s:?} ({})", names.join(", "))
+            })
     }
 }
 
@@ -336,6 +341,17 @@ mod tests {
                     |target| (target.transform.to_homogeneous() - t.to_homogeneous()).norm() < 1e-6
                 ));
         }
+    }
+
+    #[test]
+    fn mug_pose_names_parse_back_and_match_serde() {
+        for pose in MugPose::ALL {
+            assert_eq!(pose.as_str().parse::<MugPose>(), Ok(pose));
+            let json = serde_json::to_string(&pose).expect("serialise");
+            assert_eq!(json, format!("\"{}\"", pose.as_str()));
+        }
+        let err = "sideways".parse::<MugPose>().unwrap_err();
+        assert!(err.contains("arbitrary, upright"), "{err}");
     }
 
     #[test]
