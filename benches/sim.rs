@@ -183,6 +183,7 @@ fn main() {
             points_anchor: 1024,
             augment: true,
             mug_pose: Default::default(),
+            max_tilt_rad: None,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut times = Vec::new();

@@ -28,6 +28,7 @@ fn main() {
         points_anchor: points,
         augment: true,
         mug_pose: Default::default(),
+        max_tilt_rad: None,
     };
 
     let make = move |_step: u64, rng: &mut taxposed::train::pipeline::StepRng| {

@@ -85,6 +85,7 @@ fn training_samples_clamp_out_of_range_options() {
         points_anchor: 64,
         augment: false,
         mug_pose: Default::default(),
+        max_tilt_rad: None,
     };
     let s = training_sample(&mut rng, &opts);
     assert_eq!(s.observation.action.len(), 1);

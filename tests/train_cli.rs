@@ -239,3 +239,67 @@ fn trains_from_episode_files_and_rejects_an_empty_data_dir() {
         "{err}"
     );
 }
+
+/// The losses of the first log line (steps 0 and 1 with `--log-every 2`).
+fn first_losses(dir: &Path) -> String {
+    logged_losses(dir)
+        .into_iter()
+        .next()
+        .unwrap_or_else(|| panic!("no log line in {}", dir.display()))
+        .1
+}
+
+#[test]
+fn init_starts_from_given_weights_and_rejects_other_configs_or_missing_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = tmp.path().join("base");
+    ok(&train(&base, &["--steps", "3", "--lr", "1e-2"]));
+    let weights = base.join("taxposed.bpk");
+    let weights_arg = weights.to_str().unwrap();
+
+    // Same seed, so the same batches and Gumbel noise: only the starting weights differ.
+    let tuned = tmp.path().join("tuned");
+    ok(&train(&tuned, &["--steps", "2", "--init", weights_arg]));
+    assert_ne!(first_losses(&tuned), first_losses(&base));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tuned.join("train_summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["train_config"]["init_weights"], weights_arg);
+    // Resuming a fine-tune keeps its schedule and its record of the init.
+    let lines_before = logged_losses(&tuned).len();
+    ok(&train(&tuned, &["--resume", "--steps", "4"]));
+    assert!(logged_losses(&tuned).len() > lines_before);
+    let manifest: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(tuned.join("checkpoints/step-000000004/manifest.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(manifest["train_config"]["init_weights"], weights_arg);
+
+    // Weights of another configuration: one line naming the file, nothing written.
+    let other = tmp.path().join("other");
+    let o = Command::new(bin())
+        .args(["train", "--config", "tiny-taxpose", "--steps", "1", "--quiet", "--out"])
+        .arg(&other)
+        .args(["--init", weights_arg])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("taxposed.bpk") && err.contains("differs") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(!other.join("taxposed.bpk").exists());
+
+    // A missing file: one line naming it.
+    let o = train(
+        &tmp.path().join("missing"),
+        &["--steps", "1", "--init", "/nonexistent/w.bpk"],
+    );
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("/nonexistent/w") && err.lines().count() == 1 && !err.contains("panicked"),
+        "{err}"
+    );
+}

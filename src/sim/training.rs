@@ -23,7 +23,7 @@ pub const MAX_ANCHOR_SHIFT_M: f64 = 0.3;
 const OVERSAMPLE: usize = 2;
 
 /// What to generate.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SampleOptions {
     /// Racks per scene; clamped to 1 ..= [`MAX_RACKS`].
     pub racks: usize,
@@ -36,6 +36,10 @@ pub struct SampleOptions {
     pub augment: bool,
     /// How the mug is posed in X.
     pub mug_pose: MugPose,
+    /// With [`MugPose::Arbitrary`] only: the largest tilt of the mug's axis from upright,
+    /// radians, as in [`tilted_action_motion`] (a rotation curriculum). `None`, or π and
+    /// above: any rotation, drawn by [`random_action_motion`].
+    pub max_tilt_rad: Option<f64>,
 }
 
 impl Default for SampleOptions {
@@ -46,6 +50,7 @@ impl Default for SampleOptions {
             points_anchor: 512,
             augment: true,
             mug_pose: MugPose::Arbitrary,
+            max_tilt_rad: None,
         }
     }
 }
@@ -163,6 +168,39 @@ pub fn upright_action_motion(
     world_from_mug_observed * world_from_mug_demo.inverse()
 }
 
+/// The pose change of the mug from Y (hanging at `world_from_mug_demo`) to an X whose mug axis
+/// (+z of the mug frame) is tilted at most `max_tilt_rad` from world +z.
+///
+/// The observed orientation is `Rz(ψ) · Rx(α) · Rz(φ)` with ψ, φ uniform in [0, 2π) and cos α
+/// uniform in [cos `max_tilt_rad`, 1]; at `max_tilt_rad` = π these are Euler angles under the
+/// Haar measure, i.e. a uniform rotation. The mug's point `centre` (metres, world frame) moves
+/// a uniform distance in [0, `max_offset_m`] along a uniform direction, as in
+/// [`random_action_motion`].
+pub fn tilted_action_motion(
+    rng: &mut impl Rng,
+    world_from_mug_demo: &Isometry3<f64>,
+    centre: &Point3<f64>,
+    max_offset_m: f64,
+    max_tilt_rad: f64,
+) -> Isometry3<f64> {
+    let psi = rng.random_range(0.0..std::f64::consts::TAU);
+    let phi = rng.random_range(0.0..std::f64::consts::TAU);
+    let cos_min = max_tilt_rad.clamp(0.0, std::f64::consts::PI).cos();
+    let tilt_rad = rng.random_range(cos_min..=1.0).clamp(-1.0, 1.0).acos();
+    let world_from_mug_observed_rotation = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), psi)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt_rad)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), phi);
+    let offset = random_direction(rng) * rng.random_range(0.0..=max_offset_m);
+    let centre_in_mug = world_from_mug_demo.inverse() * centre;
+    let world_from_mug_observed = Isometry3::from_parts(
+        Translation3::from(
+            centre.coords + offset - world_from_mug_observed_rotation * centre_in_mug.coords,
+        ),
+        world_from_mug_observed_rotation,
+    );
+    world_from_mug_observed * world_from_mug_demo.inverse()
+}
+
 /// The mug's pose change from Y to X for `pose`: [`random_action_motion`] about `centre` or
 /// [`upright_action_motion`] from `world_from_mug_demo`.
 pub fn action_motion(
@@ -264,13 +302,24 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
     }
 
     // X from Y.
-    let world_from_mug_x_from_y = action_motion(
-        rng,
-        opts.mug_pose,
-        &demo.world_from_mug,
-        &centroid(&mug_points),
-        MAX_ACTION_OFFSET_M,
-    );
+    let world_from_mug_x_from_y = match (opts.mug_pose, opts.max_tilt_rad) {
+        (MugPose::Arbitrary, Some(max_tilt_rad)) if max_tilt_rad < std::f64::consts::PI => {
+            tilted_action_motion(
+                rng,
+                &demo.world_from_mug,
+                &centroid(&mug_points),
+                MAX_ACTION_OFFSET_M,
+                max_tilt_rad,
+            )
+        }
+        _ => action_motion(
+            rng,
+            opts.mug_pose,
+            &demo.world_from_mug,
+            &centroid(&mug_points),
+            MAX_ACTION_OFFSET_M,
+        ),
+    };
     let anchor_x_from_y = random_anchor_motion(rng, &centroid(&rack_points));
     let t0 = world_from_mug_x_from_y;
     let t1 = anchor_x_from_y;
@@ -307,6 +356,7 @@ mod tests {
                 points_anchor: 384,
                 augment: true,
                 mug_pose: Default::default(),
+                max_tilt_rad: None,
             };
             let s = training_sample(&mut rng, &opts);
             assert_eq!(s.observation.action.len(), 256);
@@ -355,6 +405,55 @@ mod tests {
     }
 
     #[test]
+    fn tilted_motion_bounds_the_tilt_and_is_uniform_at_pi() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let centre = Point3::new(0.3, -0.2, 0.2);
+        let world_from_mug_demo =
+            Isometry3::from_parts(Translation3::new(0.25, -0.15, 0.3), random_rotation(&mut rng));
+        for max_tilt_deg in [0.0_f64, 20.0, 90.0] {
+            let max_tilt_rad = max_tilt_deg.to_radians();
+            let mut largest_rad: f64 = 0.0;
+            for _ in 0..400 {
+                let t0 = tilted_action_motion(
+                    &mut rng,
+                    &world_from_mug_demo,
+                    &centre,
+                    0.5,
+                    max_tilt_rad,
+                );
+                let up = (t0 * world_from_mug_demo).rotation * Vector3::z();
+                let tilt_rad = up.z.clamp(-1.0, 1.0).acos();
+                assert!(tilt_rad <= max_tilt_rad + 1e-9, "tilt {tilt_rad} > {max_tilt_rad}");
+                largest_rad = largest_rad.max(tilt_rad);
+                assert!((t0 * centre - centre).norm() <= 0.5 + 1e-9);
+            }
+            // The bound is reached, not just respected.
+            assert!(largest_rad >= 0.9 * max_tilt_rad, "{max_tilt_deg}°: at most {largest_rad}");
+        }
+        // At π the mug axis is uniform on the sphere: each component has mean 0 and variance
+        // 1/3 (4000 draws: standard error ≈ 0.009).
+        let n = 4000;
+        let ups: Vec<Vector3<f64>> = (0..n)
+            .map(|_| {
+                let t0 = tilted_action_motion(
+                    &mut rng,
+                    &world_from_mug_demo,
+                    &centre,
+                    0.5,
+                    std::f64::consts::PI,
+                );
+                (t0 * world_from_mug_demo).rotation * Vector3::z()
+            })
+            .collect();
+        for axis in 0..3 {
+            let mean = ups.iter().map(|u| u[axis]).sum::<f64>() / n as f64;
+            let var = ups.iter().map(|u| u[axis] * u[axis]).sum::<f64>() / n as f64;
+            assert!(mean.abs() < 0.04, "axis {axis}: mean {mean}");
+            assert!((var - 1.0 / 3.0).abs() < 0.03, "axis {axis}: second moment {var}");
+        }
+    }
+
+    #[test]
     fn upright_motion_stands_the_mug_up_within_reach() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let centre = Point3::new(0.3, -0.2, 0.2);
@@ -376,6 +475,7 @@ mod tests {
             points_anchor: 64,
             augment: true,
             mug_pose: MugPose::Upright,
+            max_tilt_rad: None,
         };
         let s = training_sample(&mut rng, &opts);
         let t = s.placed_from_observed;

@@ -104,10 +104,26 @@ pub struct ExampleMaker {
 impl ExampleMaker {
     /// `batch` examples from `rng`.
     pub fn batch(&self, batch: usize, rng: &mut StepRng) -> Vec<TrainingExample> {
-        (0..batch).map(|_| self.example(rng)).collect()
+        (0..batch).map(|_| self.example(&self.sim, rng)).collect()
     }
 
-    fn example(&self, rng: &mut StepRng) -> TrainingExample {
+    /// `batch` examples from `rng` with the sim mug's tilt from upright bounded by
+    /// `max_tilt_rad` (radians; see [`SampleOptions::max_tilt_rad`]), for a rotation
+    /// curriculum. Episode-file examples keep their own poses.
+    pub fn batch_with_max_tilt(
+        &self,
+        batch: usize,
+        max_tilt_rad: Option<f64>,
+        rng: &mut StepRng,
+    ) -> Vec<TrainingExample> {
+        let sim = SampleOptions {
+            max_tilt_rad,
+            ..self.sim.clone()
+        };
+        (0..batch).map(|_| self.example(&sim, rng)).collect()
+    }
+
+    fn example(&self, sim: &SampleOptions, rng: &mut StepRng) -> TrainingExample {
         if let Some(demos) = &self.demos {
             if !demos.demos.is_empty() && rng.random_bool(self.episode_share) {
                 let (_, demo) = &demos.demos[rng.random_range(0..demos.demos.len())];
@@ -119,7 +135,7 @@ impl ExampleMaker {
                 );
             }
         }
-        let s = training_sample(rng, &self.sim);
+        let s = training_sample(rng, sim);
         TrainingExample {
             demo: s.demo,
             observation: s.observation,
@@ -171,6 +187,7 @@ mod tests {
                 points_anchor: 96,
                 augment: true,
                 mug_pose: Default::default(),
+                max_tilt_rad: None,
             },
         );
         let ex = example_from_demo(&s.demo, 32, 48, &mut rng);
@@ -197,6 +214,7 @@ mod tests {
                 points_anchor: 32,
                 augment: true,
                 mug_pose: Default::default(),
+                max_tilt_rad: None,
             },
             demos: None,
             episode_share: 0.0,

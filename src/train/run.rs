@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::eval::metrics::{mass_per_rack, rack_regions_from_meshes, racks_of};
 use crate::infer::Predictor;
 use crate::model::training::{
-    clip_global_norm, compute_loss, init_network, load_network, save_weights, Batch, LossValues,
+    clip_global_norm, compute_loss, init_network, load_config, load_network, save_weights, Batch, LossValues,
     LossWeights, Stage,
 };
 use crate::model::{ModelConfig, ModelError, TaxPoseD, Variant};
@@ -288,7 +288,10 @@ fn setup(
         (_, None) => {
             opts.model_config.validate().map_err(ModelError::InvalidConfig)?;
             opts.train.validate().map_err(|e| TrainError::Setup(format!("training config: {e}")))?;
-            let model = init_network(&opts.model_config, opts.seed, device);
+            let model = match &opts.train.init_weights {
+                Some(init) => init_from_weights(&opts.model_config, init, device)?,
+                None => init_network(&opts.model_config, opts.seed, device),
+            };
             Ok(State {
                 model,
                 optim: adam(&opts.train),
@@ -301,6 +304,27 @@ fn setup(
             })
         }
     }
+}
+
+/// The network of `config` with the weights at `init` (`.bpk`, its `.json` config beside it),
+/// which must have been trained with the same model configuration.
+fn init_from_weights(
+    config: &ModelConfig,
+    init: &Path,
+    device: &Device,
+) -> Result<TaxPoseD, TrainError> {
+    let trained_with = load_config(init)?;
+    if &trained_with != config {
+        return Err(TrainError::Setup(format!(
+            "--init {}: the configuration of these weights ({} {}) differs from the one asked for ({} {}); pass the --config they were trained with",
+            init.display(),
+            trained_with.name,
+            trained_with.variant.as_str(),
+            config.name,
+            config.variant.as_str(),
+        )));
+    }
+    Ok(load_network(config, init, device)?)
 }
 
 fn save_checkpoint(
@@ -428,6 +452,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
             points_anchor: state.config.points_anchor,
             augment: true,
             mug_pose: state.train.mug_pose,
+            max_tilt_rad: None,
         },
         demos,
         episode_share: state.train.episode_share,
@@ -441,7 +466,15 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
             producers: state.train.producers,
             queue_batches: state.train.queue_batches,
         },
-        move |_step, rng| Ok::<_, String>(maker.batch(batch_size, rng)),
+        {
+            let schedule = state.train.clone();
+            move |step, rng| {
+                Ok::<_, String>(match schedule.max_tilt_at(step) {
+                    Some(max_tilt_rad) => maker.batch_with_max_tilt(batch_size, Some(max_tilt_rad), rng),
+                    None => maker.batch(batch_size, rng),
+                })
+            }
+        },
     )?;
 
     let progress = Progress::new(total, start_step, opts.quiet);

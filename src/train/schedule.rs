@@ -45,6 +45,15 @@ pub struct TrainConfig {
     /// the paper's arbitrary poses).
     #[serde(default)]
     pub mug_pose: MugPose,
+    /// Steps of a rotation curriculum (0: none): with [`MugPose::Arbitrary`], the mug's axis in
+    /// the sim examples of step `s` tilts at most π·s/N from upright, any rotation from step N
+    /// on (see [`TrainConfig::max_tilt_at`]). Checkpoints written before this field read as 0.
+    #[serde(default)]
+    pub tilt_curriculum_steps: u64,
+    /// Weights (`.bpk`, with the `.json` config beside it) the network started from instead
+    /// of a random initialisation (`--init`; fine-tuning). The optimiser starts fresh.
+    #[serde(default)]
+    pub init_weights: Option<PathBuf>,
     /// Episode files (with a demo Y) to draw examples from besides the sim (`--data DIR`).
     pub data_dir: Option<PathBuf>,
     /// Share of examples taken from `data_dir` when it is given, in [0, 1].
@@ -82,6 +91,8 @@ impl TrainConfig {
             adam_epsilon: 1e-8,
             racks: 2,
             mug_pose: MugPose::Arbitrary,
+            tilt_curriculum_steps: 0,
+            init_weights: None,
             data_dir: None,
             episode_share: 0.5,
             checkpoint_every_s: 300.0,
@@ -131,6 +142,15 @@ impl TrainConfig {
         }
     }
 
+    /// The bound on the sim mug's tilt from upright in the batch of step `step`, radians:
+    /// π·step/`tilt_curriculum_steps` while `step` < `tilt_curriculum_steps`, else `None` (any
+    /// rotation; also when there is no curriculum).
+    pub fn max_tilt_at(&self, step: u64) -> Option<f64> {
+        (step < self.tilt_curriculum_steps).then(|| {
+            std::f64::consts::PI * step as f64 / self.tilt_curriculum_steps as f64
+        })
+    }
+
     /// Checks the numbers; the first problem as a sentence.
     pub fn validate(&self) -> Result<(), String> {
         let checks = [
@@ -151,6 +171,10 @@ impl TrainConfig {
                 "KL weight must be finite and not negative",
             ),
             (self.racks >= 1, "racks must be at least 1"),
+            (
+                self.tilt_curriculum_steps == 0 || self.mug_pose == MugPose::Arbitrary,
+                "a tilt curriculum needs the arbitrary mug pose",
+            ),
             (
                 (0.0..=1.0).contains(&self.episode_share),
                 "episode share must be in [0, 1]",
@@ -186,6 +210,30 @@ mod tests {
         assert!(c.validate().is_ok());
         let bad = TrainConfig { batch_size: 0, ..c };
         assert_eq!(bad.validate().unwrap_err(), "batch size must be at least 1");
+    }
+
+    #[test]
+    fn tilt_curriculum_rises_to_any_rotation_and_needs_the_arbitrary_pose() {
+        let none = TrainConfig::cpu_default(100);
+        assert_eq!(none.max_tilt_at(0), None);
+        let c = TrainConfig {
+            tilt_curriculum_steps: 40,
+            ..TrainConfig::cpu_default(100)
+        };
+        assert_eq!(c.max_tilt_at(0), Some(0.0));
+        let half = c.max_tilt_at(20).expect("inside the curriculum");
+        assert!((half - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!(c.max_tilt_at(39).expect("inside") < std::f64::consts::PI);
+        assert_eq!(c.max_tilt_at(40), None);
+        assert!(c.validate().is_ok());
+        let upright = TrainConfig {
+            mug_pose: MugPose::Upright,
+            ..c
+        };
+        assert_eq!(
+            upright.validate().unwrap_err(),
+            "a tilt curriculum needs the arbitrary mug pose"
+        );
     }
 
     #[test]

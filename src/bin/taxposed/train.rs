@@ -69,6 +69,14 @@ pub struct TrainArgs {
     /// augmentation) or `upright` (standing on the table at a random yaw).
     #[arg(long, default_value = "arbitrary")]
     pub mug_pose: MugPose,
+    /// Rotation curriculum: over the first N steps the mug's axis (arbitrary pose) tilts at
+    /// most 180°·step/N from upright, then any rotation (0: none).
+    #[arg(long, default_value_t = 0)]
+    pub tilt_curriculum_steps: u64,
+    /// Start from these weights (`.bpk`, trained with the same --config) instead of a random
+    /// initialisation: fine-tuning, with a fresh optimiser and schedule.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
     /// Seconds between checkpoints.
     #[arg(long, default_value_t = 300.0)]
     pub checkpoint_every_s: f64,
@@ -136,6 +144,8 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<ExitCode> {
     train.kl_warmup_steps = args.kl_warmup_steps;
     train.racks = args.racks;
     train.mug_pose = args.mug_pose;
+    train.tilt_curriculum_steps = args.tilt_curriculum_steps;
+    train.init_weights = args.init.clone();
     train.data_dir = args.data.clone();
     train.episode_share = args.data_share;
     train.checkpoint_every_s = args.checkpoint_every_s;
