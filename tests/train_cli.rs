@@ -278,7 +278,15 @@ fn init_starts_from_given_weights_and_rejects_other_configs_or_missing_files() {
     // Weights of another configuration: one line naming the file, nothing written.
     let other = tmp.path().join("other");
     let o = Command::new(bin())
-        .args(["train", "--config", "tiny-taxpose", "--steps", "1", "--quiet", "--out"])
+        .args([
+            "train",
+            "--config",
+            "tiny-taxpose",
+            "--steps",
+            "1",
+            "--quiet",
+            "--out",
+        ])
         .arg(&other)
         .args(["--init", weights_arg])
         .output()

@@ -408,8 +408,10 @@ mod tests {
     fn tilted_motion_bounds_the_tilt_and_is_uniform_at_pi() {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let centre = Point3::new(0.3, -0.2, 0.2);
-        let world_from_mug_demo =
-            Isometry3::from_parts(Translation3::new(0.25, -0.15, 0.3), random_rotation(&mut rng));
+        let world_from_mug_demo = Isometry3::from_parts(
+            Translation3::new(0.25, -0.15, 0.3),
+            random_rotation(&mut rng),
+        );
         for max_tilt_deg in [0.0_f64, 20.0, 90.0] {
             let max_tilt_rad = max_tilt_deg.to_radians();
             let mut largest_rad: f64 = 0.0;
@@ -423,12 +425,18 @@ mod tests {
                 );
                 let up = (t0 * world_from_mug_demo).rotation * Vector3::z();
                 let tilt_rad = up.z.clamp(-1.0, 1.0).acos();
-                assert!(tilt_rad <= max_tilt_rad + 1e-9, "tilt {tilt_rad} > {max_tilt_rad}");
+                assert!(
+                    tilt_rad <= max_tilt_rad + 1e-9,
+                    "tilt {tilt_rad} > {max_tilt_rad}"
+                );
                 largest_rad = largest_rad.max(tilt_rad);
                 assert!((t0 * centre - centre).norm() <= 0.5 + 1e-9);
             }
             // The bound is reached, not just respected.
-            assert!(largest_rad >= 0.9 * max_tilt_rad, "{max_tilt_deg}°: at most {largest_rad}");
+            assert!(
+                largest_rad >= 0.9 * max_tilt_rad,
+                "{max_tilt_deg}°: at most {largest_rad}"
+            );
         }
         // At π the mug axis is uniform on the sphere: each component has mean 0 and variance
         // 1/3 (4000 draws: standard error ≈ 0.009).
@@ -449,7 +457,10 @@ mod tests {
             let mean = ups.iter().map(|u| u[axis]).sum::<f64>() / n as f64;
             let var = ups.iter().map(|u| u[axis] * u[axis]).sum::<f64>() / n as f64;
             assert!(mean.abs() < 0.04, "axis {axis}: mean {mean}");
-            assert!((var - 1.0 / 3.0).abs() < 0.03, "axis {axis}: second moment {var}");
+            assert!(
+                (var - 1.0 / 3.0).abs() < 0.03,
+                "axis {axis}: second moment {var}"
+            );
         }
     }
 

@@ -18,8 +18,8 @@ use serde::{Deserialize, Serialize};
 use crate::eval::metrics::{mass_per_rack, rack_regions_from_meshes, racks_of};
 use crate::infer::Predictor;
 use crate::model::training::{
-    clip_global_norm, compute_loss, init_network, load_config, load_network, save_weights, Batch, LossValues,
-    LossWeights, Stage,
+    clip_global_norm, compute_loss, init_network, load_config, load_network, save_weights, Batch,
+    LossValues, LossWeights, Stage,
 };
 use crate::model::{ModelConfig, ModelError, TaxPoseD, Variant};
 use crate::sim::{episode_with_pose, SampleOptions, Split};
@@ -470,7 +470,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
             let schedule = state.train.clone();
             move |step, rng| {
                 Ok::<_, String>(match schedule.max_tilt_at(step) {
-                    Some(max_tilt_rad) => maker.batch_with_max_tilt(batch_size, Some(max_tilt_rad), rng),
+                    Some(max_tilt_rad) => {
+                        maker.batch_with_max_tilt(batch_size, Some(max_tilt_rad), rng)
+                    }
                     None => maker.batch(batch_size, rng),
                 })
             }

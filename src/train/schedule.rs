@@ -146,9 +146,8 @@ impl TrainConfig {
     /// π·step/`tilt_curriculum_steps` while `step` < `tilt_curriculum_steps`, else `None` (any
     /// rotation; also when there is no curriculum).
     pub fn max_tilt_at(&self, step: u64) -> Option<f64> {
-        (step < self.tilt_curriculum_steps).then(|| {
-            std::f64::consts::PI * step as f64 / self.tilt_curriculum_steps as f64
-        })
+        (step < self.tilt_curriculum_steps)
+            .then(|| std::f64::consts::PI * step as f64 / self.tilt_curriculum_steps as f64)
     }
 
     /// Checks the numbers; the first problem as a sentence.
