@@ -98,7 +98,14 @@ fn observation_pose(
     let com = world_from_mug_demo * scene.mug.center_of_mass_m;
     let mut fallback = None;
     for _ in 0..200 {
-        let motion = action_motion(rng, pose, world_from_mug_demo, &com, MAX_ACTION_OFFSET_M);
+        let motion = action_motion(
+            rng,
+            pose,
+            None,
+            world_from_mug_demo,
+            &com,
+            MAX_ACTION_OFFSET_M,
+        );
         let pose = motion * world_from_mug_demo;
         let Some((lo, hi)) = scene.mug.mesh.transformed(&pose).aabb_m() else {
             break;

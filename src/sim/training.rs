@@ -202,17 +202,24 @@ pub fn tilted_action_motion(
 }
 
 /// The mug's pose change from Y to X for `pose`: [`random_action_motion`] about `centre` or
-/// [`upright_action_motion`] from `world_from_mug_demo`.
+/// [`upright_action_motion`] from `world_from_mug_demo`. With [`MugPose::Arbitrary`] and a
+/// `max_tilt_rad` below π (a rotation curriculum), [`tilted_action_motion`] instead.
 pub fn action_motion(
     rng: &mut impl Rng,
     pose: MugPose,
+    max_tilt_rad: Option<f64>,
     world_from_mug_demo: &Isometry3<f64>,
     centre: &Point3<f64>,
     max_offset_m: f64,
 ) -> Isometry3<f64> {
-    match pose {
-        MugPose::Arbitrary => random_action_motion(rng, centre, max_offset_m),
-        MugPose::Upright => upright_action_motion(rng, world_from_mug_demo, centre, max_offset_m),
+    match (pose, max_tilt_rad) {
+        (MugPose::Arbitrary, Some(max_tilt_rad)) if max_tilt_rad < std::f64::consts::PI => {
+            tilted_action_motion(rng, world_from_mug_demo, centre, max_offset_m, max_tilt_rad)
+        }
+        (MugPose::Arbitrary, _) => random_action_motion(rng, centre, max_offset_m),
+        (MugPose::Upright, _) => {
+            upright_action_motion(rng, world_from_mug_demo, centre, max_offset_m)
+        }
     }
 }
 
@@ -302,24 +309,14 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
     }
 
     // X from Y.
-    let world_from_mug_x_from_y = match (opts.mug_pose, opts.max_tilt_rad) {
-        (MugPose::Arbitrary, Some(max_tilt_rad)) if max_tilt_rad < std::f64::consts::PI => {
-            tilted_action_motion(
-                rng,
-                &demo.world_from_mug,
-                &centroid(&mug_points),
-                MAX_ACTION_OFFSET_M,
-                max_tilt_rad,
-            )
-        }
-        _ => action_motion(
-            rng,
-            opts.mug_pose,
-            &demo.world_from_mug,
-            &centroid(&mug_points),
-            MAX_ACTION_OFFSET_M,
-        ),
-    };
+    let world_from_mug_x_from_y = action_motion(
+        rng,
+        opts.mug_pose,
+        opts.max_tilt_rad,
+        &demo.world_from_mug,
+        &centroid(&mug_points),
+        MAX_ACTION_OFFSET_M,
+    );
     let anchor_x_from_y = random_anchor_motion(rng, &centroid(&rack_points));
     let t0 = world_from_mug_x_from_y;
     let t1 = anchor_x_from_y;

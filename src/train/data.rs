@@ -108,8 +108,8 @@ impl ExampleMaker {
     }
 
     /// `batch` examples from `rng` with the sim mug's tilt from upright bounded by
-    /// `max_tilt_rad` (radians; see [`SampleOptions::max_tilt_rad`]), for a rotation
-    /// curriculum. Episode-file examples keep their own poses.
+    /// `max_tilt_rad` (radians; `None`: any rotation; see [`SampleOptions::max_tilt_rad`]), for
+    /// a rotation curriculum. Episode-file examples keep their own poses.
     pub fn batch_with_max_tilt(
         &self,
         batch: usize,

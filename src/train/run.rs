@@ -469,12 +469,11 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         {
             let schedule = state.train.clone();
             move |step, rng| {
-                Ok::<_, String>(match schedule.max_tilt_at(step) {
-                    Some(max_tilt_rad) => {
-                        maker.batch_with_max_tilt(batch_size, Some(max_tilt_rad), rng)
-                    }
-                    None => maker.batch(batch_size, rng),
-                })
+                Ok::<_, String>(maker.batch_with_max_tilt(
+                    batch_size,
+                    schedule.max_tilt_at(step),
+                    rng,
+                ))
             }
         },
     )?;
