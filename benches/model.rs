@@ -17,7 +17,7 @@ use std::process::Command;
 use std::time::Instant;
 use taxposed::episode::{Cloud, Observation};
 use taxposed::infer::Predictor;
-use taxposed::model::decoder::Decoder;
+use taxposed::model::decoder::{Decoder, ObjectInput};
 use taxposed::model::training::{LossWeights, OptimSettings, Stage, Trainer, TrainingExample};
 use taxposed::model::ModelConfig;
 
@@ -30,6 +30,7 @@ fn config(name: &str) -> ModelConfig {
     match name {
         "paper" => ModelConfig::paper(),
         "tiny" => ModelConfig::tiny(),
+        "cpu-equi" => ModelConfig::cpu_equi(),
         _ => ModelConfig::cpu_default(),
     }
 }
@@ -164,24 +165,22 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
             dev.seed(0);
             let mut dec = Decoder::new(&cfg, &dev);
             let n = cfg.points_action;
-            let x = || {
+            let random = |c: usize| {
                 Tensor::<3>::random(
-                    [arg, n, 4],
+                    [arg, n, c],
                     burn::tensor::Distribution::Normal(0.0, 1.0),
                     &dev,
                 )
             };
-            let raw = || {
-                Tensor::<3>::random(
-                    [arg, n, 3],
-                    burn::tensor::Distribution::Normal(0.0, 1.0),
-                    &dev,
-                )
+            let object = || ObjectInput {
+                centred: random(3),
+                distance: cfg.variant.has_latent().then(|| random(1).abs()),
+                points: random(3),
             };
-            let (xa, xb, ra, rb) = (x(), x(), raw(), raw());
+            let (xa, xb) = (object(), object());
             let mut optim = AdamConfig::new().init();
             let (med, min) = time_runs(warm, runs, || {
-                let out = dec.forward(xa.clone(), xb.clone(), ra.clone(), rb.clone());
+                let out = dec.forward(&xa, &xb);
                 let loss = out.flow_action.square().sum()
                     + out.flow_anchor.square().sum()
                     + out.weights_action.square().sum()

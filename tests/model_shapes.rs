@@ -4,7 +4,7 @@ mod model_support;
 
 use burn::prelude::*;
 use taxposed::infer::Predictor;
-use taxposed::model::decoder::Decoder;
+use taxposed::model::decoder::{Decoder, ObjectInput};
 use taxposed::model::dgcnn::Dgcnn;
 use taxposed::model::encoder::Encoder;
 use taxposed::model::prior::Prior;
@@ -48,12 +48,12 @@ fn every_module_has_the_documented_shapes() {
     assert_eq!((pa.dims(), pb.dims()), ([b, n], [b, m]));
 
     let dec = Decoder::new(&c, &dev);
-    let out = dec.forward(
-        rand3(b, n, 4, &dev),
-        rand3(b, m, 4, &dev),
-        rand3(b, n, 3, &dev),
-        rand3(b, m, 3, &dev),
-    );
+    let object = |len: usize| ObjectInput {
+        centred: rand3(b, len, 3, &dev),
+        distance: Some(rand3(b, len, 1, &dev).abs()),
+        points: rand3(b, len, 3, &dev),
+    };
+    let out = dec.forward(&object(n), &object(m));
     assert_eq!(out.flow_action.dims(), [b, n, 3]);
     assert_eq!(out.flow_anchor.dims(), [b, m, 3]);
     assert_eq!(out.weights_action.dims(), [b, n]);

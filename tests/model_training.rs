@@ -243,3 +243,74 @@ fn batches_reject_bad_examples() {
     let e = Batch::new(&[ex], &config, &dev).unwrap_err().to_string();
     assert!(e.contains("point for point"), "{e}");
 }
+
+#[test]
+fn one_training_step_of_the_equivariant_network_gives_finite_nonzero_gradients() {
+    // The Vector Neurons layers (the leaky ReLU's division by ‖d‖², the frame read-out, the
+    // residual in the other object's frame) must pass finite gradients to every group.
+    let config = ModelConfig::tiny_equi();
+    let trainer = Trainer::new(config.clone(), 3, OptimSettings::default()).unwrap();
+    let batch = trainer.batch(&[example(1), example(2)]).unwrap();
+    let weights = LossWeights::for_stage(Variant::LearnedPrior, Stage::Prior);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let terms = compute_loss(&trainer.model, &config, &batch, &weights, &mut rng);
+    assert!(terms.values.total.is_finite() && terms.values.displacement > 0.0);
+    let grads = GradientsParams::from_grads(terms.total.backward(), &trainer.model);
+    let mut norms = GroupNorms::default();
+    trainer.model.visit(&mut Collect {
+        grads: &grads,
+        out: &mut norms,
+    });
+    for e in [
+        "prior.vn_action",
+        "prior.vn_anchor",
+        "prior.head",
+        "decoder.vn_action",
+        "decoder.vn_anchor",
+        "decoder.tf_action",
+        "decoder.head_action",
+        "decoder.head_anchor",
+    ] {
+        assert!(
+            norms.groups.contains_key(e),
+            "group {e} missing: {:?}",
+            norms.groups.keys()
+        );
+    }
+    assert!(!norms.groups.contains_key("decoder.emb_action"));
+    for (group, (sq, finite, count)) in &norms.groups {
+        assert!(*finite, "{group}: non-finite gradient");
+        assert!(*sq > 0.0, "{group}: zero gradient over {count} tensors");
+    }
+}
+
+#[test]
+fn tiny_equi_overfit_loss_falls_tenfold() {
+    // The equivariant preset on one sample: its pose loss (mean distances in dm, which fall
+    // linearly, not quadratically) must fall 10× over 300 steps, mean of the last 10. Its
+    // TAX-Pose variant: with a latent, every step draws a new p_A, p_B from q(z|Y) and so a new
+    // centring of both clouds, which is not one sample to overfit.
+    let config = ModelConfig::tiny_equi().with_variant_set(Variant::TaxPose);
+    let settings = OptimSettings {
+        learning_rate: 1e-3,
+        clip_norm: 1.0,
+        epsilon: 1e-8,
+    };
+    let mut trainer = Trainer::new(config.clone(), 5, settings).unwrap();
+    let batch = trainer.batch(&[example(7)]).unwrap();
+    let weights = LossWeights::for_stage(Variant::LearnedPrior, Stage::Posterior);
+    let pose =
+        |l: &taxposed::model::training::LossValues| l.displacement + l.direct + 0.1 * l.consistency;
+    let start = pose(&trainer.step(&batch, &weights).losses);
+    let mut last = Vec::new();
+    for _ in 0..300 {
+        let r = trainer.step(&batch, &weights);
+        assert!(r.losses.total.is_finite() && r.grad_norm.is_finite());
+        last.push(pose(&r.losses));
+    }
+    let tail: f64 = last[last.len() - 10..].iter().sum::<f64>() / 10.0;
+    eprintln!(
+        "tiny-equi overfit: pose loss {start:.4} → {tail:.5} (mean of the last 10 of 300 steps)"
+    );
+    assert!(tail < start / 10.0, "pose loss {start} → {tail}");
+}

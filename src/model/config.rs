@@ -33,6 +33,63 @@ impl Variant {
     }
 }
 
+/// How the decoder and the prior weight their Procrustes pairs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PointWeights {
+    /// `softmax(sigmoid(logit))` over the points (the reference code): at most a factor e
+    /// between two points.
+    SoftmaxSigmoid,
+    /// `softplus(logit) + 1e-4`, normalised over the points: free to focus on a few points.
+    Softplus,
+}
+
+/// Settings of the exactly SE(3) bi-equivariant network (Vector Neurons embeddings, frame
+/// read-out, residual in the other object's frame). Present in `cpu-equi*` configurations;
+/// the VN edge convolutions have `edge_channels` vector channels each.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VectorNeuronsConfig {
+    /// Coordinates are multiplied by this inside the network (10: decimetres).
+    pub scale_per_m: f64,
+    /// How Procrustes pairs are weighted.
+    pub weights: PointWeights,
+}
+
+/// The form of the pose losses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PoseLossForm {
+    /// Sums over points and xyz of squared metres (the reference code).
+    SumSquaredM,
+    /// Means over points of the distance (not squared), in decimetres (the equivariant
+    /// yardstick's recipe): the gradient does not fade as the error shrinks.
+    MeanDistanceDm,
+}
+
+/// The collision-aware correction after Procrustes: the placed observed mug cloud is pushed
+/// out of the observed anchor cloud in small translation steps (observation only).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PushOutConfig {
+    /// Wanted clearance between the placed action points and the anchor points, metres.
+    pub clearance_m: f64,
+    /// Smallest and largest step, metres.
+    pub min_step_m: f64,
+    /// Largest step, metres.
+    pub max_step_m: f64,
+    /// Iterations at most.
+    pub iterations: usize,
+}
+
+impl Default for PushOutConfig {
+    /// The yardstick's setting: 6 mm clearance, steps of 0.5–2 mm, 20 iterations.
+    fn default() -> Self {
+        Self {
+            clearance_m: 0.006,
+            min_step_m: 0.0005,
+            max_step_m: 0.002,
+            iterations: 20,
+        }
+    }
+}
+
 /// All sizes of the network. Point counts are per object; widths are feature channels.
 #[derive(Config, Debug, PartialEq)]
 pub struct ModelConfig {
@@ -79,6 +136,17 @@ pub struct ModelConfig {
     /// Gumbel-softmax temperature τ (paper 1).
     #[config(default = 1.0)]
     pub gumbel_tau: f64,
+    /// Vector Neurons instead of DGCNN (exact SE(3) bi-equivariance); `None`: the paper's
+    /// DGCNN on centred xyz. Optional, so configurations written before it load unchanged.
+    pub vector_neurons: Option<VectorNeuronsConfig>,
+    /// The pose-loss form; `None`: [`PoseLossForm::SumSquaredM`].
+    pub pose_loss: Option<PoseLossForm>,
+    /// The collision-aware push after Procrustes (inference); `None`: off.
+    pub push_out: Option<PushOutConfig>,
+    /// Whether the anchor's pairs `y_j + g_j → y_j` enter Procrustes and the losses (the
+    /// paper's dual flow); `None`: yes. `Some(false)`: the action pairs only, as in the
+    /// equivariant yardstick (most points of a multi-rack anchor correspond to no mug point).
+    pub anchor_flow: Option<bool>,
 }
 
 impl ModelConfig {
@@ -112,6 +180,44 @@ impl ModelConfig {
             sa2_radius_m: 0.4,
             ball_neighbours: 16,
             gumbel_tau: 1.0,
+            vector_neurons: None,
+            pose_loss: None,
+            push_out: None,
+            anchor_flow: None,
+        }
+    }
+
+    /// The exactly SE(3) bi-equivariant network (`cpu-equi`): Vector Neurons embeddings with
+    /// C = 32 channels (the yardstick's), 128 action and 192 anchor points (two racks share the
+    /// anchor budget), width 128, k 16, softplus weights, the mean-distance loss in decimetres
+    /// and the collision-aware push at 6 mm.
+    pub fn cpu_equi() -> Self {
+        Self {
+            name: "cpu-equi".into(),
+            variant: Variant::LearnedPrior,
+            points_action: 128,
+            points_anchor: 192,
+            width: 128,
+            edge_channels: vec![32, 32, 32],
+            k: 16,
+            heads: 4,
+            ff: 256,
+            head_hidden: vec![64],
+            prior_hidden: vec![64, 64],
+            encoder_width: 16,
+            sa1_ratio: 0.2,
+            sa1_radius_m: 0.2,
+            sa2_ratio: 0.25,
+            sa2_radius_m: 0.4,
+            ball_neighbours: 16,
+            gumbel_tau: 1.0,
+            vector_neurons: Some(VectorNeuronsConfig {
+                scale_per_m: 10.0,
+                weights: PointWeights::Softplus,
+            }),
+            pose_loss: Some(PoseLossForm::MeanDistanceDm),
+            push_out: Some(PushOutConfig::default()),
+            anchor_flow: None,
         }
     }
 
@@ -136,6 +242,10 @@ impl ModelConfig {
             sa2_radius_m: 0.4,
             ball_neighbours: 64,
             gumbel_tau: 1.0,
+            vector_neurons: None,
+            pose_loss: None,
+            push_out: None,
+            anchor_flow: None,
         }
     }
 
@@ -160,7 +270,35 @@ impl ModelConfig {
             sa2_radius_m: 0.4,
             ball_neighbours: 8,
             gumbel_tau: 1.0,
+            vector_neurons: None,
+            pose_loss: None,
+            push_out: None,
+            anchor_flow: None,
         }
+    }
+
+    /// [`ModelConfig::tiny`] with Vector Neurons (C = 8), for fast tests of the equivariant
+    /// network.
+    pub fn tiny_equi() -> Self {
+        let mut c = Self::tiny();
+        c.name = "tiny-equi".into();
+        c.vector_neurons = Some(VectorNeuronsConfig {
+            scale_per_m: 10.0,
+            weights: PointWeights::Softplus,
+        });
+        c.pose_loss = Some(PoseLossForm::MeanDistanceDm);
+        c.push_out = Some(PushOutConfig::default());
+        c
+    }
+
+    /// Whether the anchor pairs enter Procrustes and the losses (the dual flow).
+    pub fn dual_flow(&self) -> bool {
+        self.anchor_flow.unwrap_or(true)
+    }
+
+    /// The pose-loss form in effect.
+    pub fn pose_loss_form(&self) -> PoseLossForm {
+        self.pose_loss.unwrap_or(PoseLossForm::SumSquaredM)
     }
 
     /// The same configuration with another variant.
@@ -180,7 +318,20 @@ impl ModelConfig {
 
     /// Checks that the sizes make a network; the first problem as a sentence.
     pub fn validate(&self) -> Result<(), String> {
-        let checks: [(bool, &str); 9] = [
+        let vn_ok = self
+            .vector_neurons
+            .as_ref()
+            .is_none_or(|v| v.scale_per_m.is_finite() && v.scale_per_m > 0.0);
+        let push_ok = self.push_out.is_none_or(|p| {
+            p.clearance_m.is_finite()
+                && p.clearance_m > 0.0
+                && p.clearance_m <= 0.05
+                && p.min_step_m > 0.0
+                && p.max_step_m >= p.min_step_m
+                && p.max_step_m <= 0.05
+                && p.iterations <= 1000
+        });
+        let checks: [(bool, &str); 11] = [
             (self.points_action >= 2, "points_action must be at least 2"),
             (self.points_anchor >= 2, "points_anchor must be at least 2"),
             (self.width > 0, "width must be positive"),
@@ -199,6 +350,14 @@ impl ModelConfig {
             (self.ff > 0, "ff must be positive"),
             (self.encoder_width >= 4, "encoder_width must be at least 4"),
             (self.gumbel_tau > 0.0, "gumbel_tau must be positive"),
+            (
+                vn_ok,
+                "vector_neurons needs a positive finite scale",
+            ),
+            (
+                push_ok,
+                "push_out needs 0 < clearance ≤ 5 cm, 0 < min step ≤ max step ≤ 5 cm, ≤ 1000 iterations",
+            ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, why)) => Err(format!("model config `{}`: {why}", self.name)),

@@ -2,7 +2,10 @@
 //! on the backend's global random state (which other threads may be using).
 //!
 //! Same distributions as burn's defaults: Linear weight `[d_in, d_out]` and bias
-//! `U(−1/√d_in, 1/√d_in)`; norm scales and shifts keep their ones and zeros.
+//! `U(−1/√d_in, 1/√d_in)`; norm scales and shifts keep their ones and zeros. Inside a Vector
+//! Neurons embedding (a module named `vn_*`) the weights are `U(−√3/√d_in, √3/√d_in)`, of
+//! standard deviation 1/√d_in: those layers have no bias and no normalisation, and the
+//! narrower draw shrinks their features layer by layer.
 
 use burn::module::{ModuleMapper, Param};
 use burn::prelude::*;
@@ -26,12 +29,17 @@ impl ModuleMapper for HostInit {
 
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
         let name = self.path.last().cloned().unwrap_or_default();
+        let widen = if self.path.iter().any(|p| p.starts_with("vn_")) {
+            3f64.sqrt()
+        } else {
+            1.0
+        };
         param.map(|t| {
             let dims = t.dims();
             let bound = match (D, name.as_str()) {
                 (2, _) => {
                     self.fan_in = dims[0].max(1);
-                    Some(1.0 / (self.fan_in as f64).sqrt())
+                    Some(widen / (self.fan_in as f64).sqrt())
                 }
                 (1, "bias") => Some(1.0 / (self.fan_in.max(1) as f64).sqrt()),
                 _ => None,

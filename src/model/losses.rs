@@ -3,6 +3,7 @@
 //! flow, for the anchor pairs — and the latent terms: KL(q ‖ uniform) and the Jensen–Shannon
 //! divergence between q(z|Y) (stop-gradient) and p(z|X).
 
+use super::config::PoseLossForm;
 use super::network::Decoded;
 use super::procrustes::RigidBatch;
 use burn::prelude::*;
@@ -12,6 +13,26 @@ use burn::tensor::activation::{log_softmax, softmax};
 fn sum_sq(a: Tensor<3>, b: Tensor<3>) -> Tensor<1> {
     let bsz = a.dims()[0] as f64;
     (a - b).square().sum().div_scalar(bsz)
+}
+
+/// `mean_points ‖a − b‖` in decimetres, mean over the batch: `[B, N, 3]` × 2 → `[1]`. The
+/// distance is `sqrt(‖·‖² + 1e-10 dm²)`, so its gradient stays finite at 0.
+fn mean_dist_dm(a: Tensor<3>, b: Tensor<3>) -> Tensor<1> {
+    (a - b)
+        .mul_scalar(10.0)
+        .square()
+        .sum_dim(2)
+        .add_scalar(1e-10)
+        .sqrt()
+        .mean()
+}
+
+/// One pose term in the configured form.
+fn term(form: PoseLossForm, a: Tensor<3>, b: Tensor<3>) -> Tensor<1> {
+    match form {
+        PoseLossForm::SumSquaredM => sum_sq(a, b),
+        PoseLossForm::MeanDistanceDm => mean_dist_dm(a, b),
+    }
 }
 
 /// The three pose terms for one decoded batch against the ground truth `gt`
@@ -25,13 +46,29 @@ pub struct PoseLosses {
     pub consistency: Tensor<1>,
 }
 
-/// Point displacement, direct correspondence and correspondence consistency.
+/// Point displacement, direct correspondence and correspondence consistency, each in `form`
+/// (with [`PoseLossForm::MeanDistanceDm`] every `Σ‖·‖²` above is a mean distance in dm);
+/// without `dual_flow`, the action terms only.
 pub fn pose_losses(
     action: Tensor<3>,
     anchor: Tensor<3>,
     decoded: &Decoded,
     gt: &RigidBatch,
+    form: PoseLossForm,
+    dual_flow: bool,
 ) -> PoseLosses {
+    let sum_sq = |a, b| term(form, a, b);
+    if !dual_flow {
+        let pred = &decoded.transform;
+        let fa = decoded.output.flow_action.clone();
+        let gt_a = gt.apply(action.clone());
+        let pr_a = pred.apply(action.clone());
+        return PoseLosses {
+            displacement: sum_sq(pr_a.clone(), gt_a.clone()),
+            direct: sum_sq(fa.clone(), gt_a - action.clone()),
+            consistency: sum_sq(fa, (pr_a - action).detach()),
+        };
+    }
     let pred = &decoded.transform;
     let fa = decoded.output.flow_action.clone();
     let fb = decoded.output.flow_anchor.clone();

@@ -20,6 +20,8 @@ pub mod prior;
 pub mod procrustes;
 pub mod training;
 pub mod transformer;
+pub mod vector_neurons;
+pub mod vn_embedding;
 
 pub use config::{ModelConfig, Variant};
 pub use error::ModelError;

@@ -2,12 +2,12 @@
 //! where the variant has them, and the decoder with its Procrustes head.
 
 use super::config::{ModelConfig, Variant};
-use super::decoder::{Decoder, DecoderOutput};
+use super::decoder::{Decoder, DecoderOutput, ObjectInput};
 use super::distance::distance_feature;
 use super::encoder::Encoder;
 use super::gumbel::{select_point, GumbelDraw};
 use super::prior::Prior;
-use super::procrustes::{dual_flow_procrustes, RigidBatch};
+use super::procrustes::{action_flow_procrustes, dual_flow_procrustes, RigidBatch};
 use burn::prelude::*;
 
 /// TAX-PoseD (or, by variant, TAX-PoseD with a uniform prior, or TAX-Pose).
@@ -22,6 +22,9 @@ pub struct TaxPoseD {
     /// Which variant this network is.
     #[module(skip)]
     pub variant: Variant,
+    /// Whether Procrustes fits the anchor pairs too (the dual flow).
+    #[module(skip)]
+    pub dual_flow: bool,
 }
 
 /// What one decoder pass gives, per batch row.
@@ -50,6 +53,7 @@ impl TaxPoseD {
             prior: matches!(v, Variant::LearnedPrior).then(|| Prior::new(config, device)),
             decoder: Decoder::new(config, device),
             variant: v,
+            dual_flow: config.dual_flow(),
         }
     }
 
@@ -96,35 +100,48 @@ impl TaxPoseD {
             "TaxPoseD::decode: the {} variant needs latent draws",
             self.variant.as_str()
         );
-        let (pa, pb, da, db, ain, bin) = match (latent, self.variant.has_latent()) {
+        let (pa, pb, da, db) = match (latent, self.variant.has_latent()) {
             (Some((za, zb)), true) => {
                 let pa = select_point(za.selection.clone(), action.clone());
                 let pb = select_point(zb.selection.clone(), anchor.clone());
                 let da = distance_feature(action.clone(), pa.clone());
                 let db = distance_feature(anchor.clone(), pb.clone());
-                let ain = Tensor::cat(vec![action.clone() - pa.clone(), da.clone()], 2);
-                let bin = Tensor::cat(vec![anchor.clone() - pb.clone(), db.clone()], 2);
-                (pa, pb, Some(da), Some(db), ain, bin)
+                (pa, pb, Some(da), Some(db))
             }
-            _ => {
-                let pa = action.clone().mean_dim(1);
-                let pb = anchor.clone().mean_dim(1);
-                let ain = action.clone() - pa.clone();
-                let bin = anchor.clone() - pb.clone();
-                (pa, pb, None, None, ain, bin)
-            }
+            _ => (
+                action.clone().mean_dim(1),
+                anchor.clone().mean_dim(1),
+                None,
+                None,
+            ),
         };
-        let output = self
-            .decoder
-            .forward(ain, bin, action.clone(), anchor.clone());
-        let transform = dual_flow_procrustes(
-            action,
-            output.flow_action.clone(),
-            output.weights_action.clone(),
-            anchor,
-            output.flow_anchor.clone(),
-            output.weights_anchor.clone(),
-        );
+        let action_in = ObjectInput {
+            centred: action.clone() - pa.clone(),
+            distance: da.clone(),
+            points: action.clone(),
+        };
+        let anchor_in = ObjectInput {
+            centred: anchor.clone() - pb.clone(),
+            distance: db.clone(),
+            points: anchor.clone(),
+        };
+        let output = self.decoder.forward(&action_in, &anchor_in);
+        let transform = if self.dual_flow {
+            dual_flow_procrustes(
+                action,
+                output.flow_action.clone(),
+                output.weights_action.clone(),
+                anchor,
+                output.flow_anchor.clone(),
+                output.weights_anchor.clone(),
+            )
+        } else {
+            action_flow_procrustes(
+                action,
+                output.flow_action.clone(),
+                output.weights_action.clone(),
+            )
+        };
         Decoded {
             output,
             transform,

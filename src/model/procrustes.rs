@@ -106,3 +106,19 @@ pub fn dual_flow_procrustes(
         translation,
     }
 }
+
+/// The single-direction fit (the equivariant yardstick's): action pairs `x_i → x_i + f_i`
+/// only, weights `w_action`. Shapes: `action`, `flow_action` `[B, N, 3]`, `w_action` `[B, N]`.
+pub fn action_flow_procrustes(
+    action: Tensor<3>,
+    flow_action: Tensor<3>,
+    w_action: Tensor<2>,
+) -> RigidBatch {
+    let (h, ps, pt) = covariance(action.clone(), action + flow_action, w_action);
+    let rotation = rotation_from_covariance(h);
+    let translation = pt - ps.matmul(rotation.clone().swap_dims(1, 2));
+    RigidBatch {
+        rotation,
+        translation,
+    }
+}

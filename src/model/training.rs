@@ -290,6 +290,8 @@ pub fn compute_loss(
         batch.anchor.clone(),
         &decoded,
         &batch.ground_truth,
+        config.pose_loss_form(),
+        config.dual_flow(),
     );
     values.displacement = scalar(&pose.displacement);
     values.direct = scalar(&pose.direct);

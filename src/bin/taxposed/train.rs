@@ -12,7 +12,7 @@ use taxposed::train::schedule::TrainConfig;
 /// Arguments of `taxposed train`.
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
-    /// Model configuration: a preset (`cpu-small`, `paper`, `tiny`), optionally with a variant
+    /// Model configuration: a preset (`cpu-small`, `cpu-equi`, `paper`, `tiny`, `tiny-equi`), optionally with a variant
     /// suffix (`-uniform`: uniform prior, `-taxpose`: the TAX-Pose baseline), or a JSON file.
     #[arg(long, default_value = "cpu-small")]
     pub config: String,
@@ -118,10 +118,12 @@ pub fn resolve_config(name: &str) -> anyhow::Result<ModelConfig> {
     };
     let mut config = match base {
         "cpu-small" | "cpu-default" | "cpu" => ModelConfig::cpu_default(),
+        "cpu-equi" => ModelConfig::cpu_equi(),
         "paper" => ModelConfig::paper(),
         "tiny" => ModelConfig::tiny(),
+        "tiny-equi" => ModelConfig::tiny_equi(),
         other => anyhow::bail!(
-            "--config {other}: unknown preset (cpu-small, paper, tiny, each optionally with -uniform or -taxpose, or a .json file)"
+            "--config {other}: unknown preset (cpu-small, cpu-equi, paper, tiny, tiny-equi, each optionally with -uniform or -taxpose, or a .json file)"
         ),
     };
     if variant != Variant::LearnedPrior {

@@ -1,0 +1,179 @@
+//! Vector Neurons (Deng et al., ICCV 2021): layers whose features are 3-vectors that turn with
+//! the input, so a rotation of the input rotates every feature.
+//!
+//! Layout: channels last, the vector axis just before them, `[.., 3, C]`, so that a VN linear
+//! layer is one matrix multiply over the channels. A rotation Q acts on the vector axis:
+//! `V ↦ Q V`. Every layer here commutes with it exactly (linear without bias, the direction-
+//! preserving leaky ReLU, means), and the first edge convolution's cross product makes the
+//! network SO(3)- and not O(3)-equivariant: a mirrored input is not the mirrored output.
+
+use burn::module::Param;
+use burn::nn::{Linear, LinearConfig};
+use burn::prelude::*;
+
+/// Added to ‖d‖² in the leaky ReLU so a zero direction stays finite.
+const DIRECTION_EPS: f64 = 1e-6;
+
+/// Slope of the VN leaky ReLU (the yardstick's 0.2).
+const SLOPE: f64 = 0.2;
+
+/// A VN linear layer: `[.., 3, C_in] → [.., 3, C_out]`, `V ↦ V W`, no bias.
+#[derive(Module, Debug)]
+pub struct VnLinear {
+    /// `[C_in, C_out]` channel-mixing weight.
+    pub linear: Linear,
+}
+
+impl VnLinear {
+    /// A layer `c_in → c_out` channels.
+    pub fn new(c_in: usize, c_out: usize, device: &Device) -> Self {
+        Self {
+            linear: LinearConfig::new(c_in, c_out).with_bias(false).init(device),
+        }
+    }
+
+    /// `[.., 3, C_in] → [.., 3, C_out]`, as one `[rows, C_in] × [C_in, C_out]` product.
+    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        let dims = x.dims();
+        let c_in = dims[D - 1];
+        let rows = x.shape().num_elements() / c_in.max(1);
+        let h = self.linear.forward(x.reshape([rows, c_in]));
+        let mut out = dims;
+        out[D - 1] = h.dims()[1];
+        h.reshape(out)
+    }
+}
+
+/// The VN leaky ReLU of features `q` by directions `d` (same shape, vector axis `vec_dim`):
+/// per channel, `q` is kept where `⟨q, d⟩ ≥ 0`; otherwise its component along `d` is removed,
+/// blended with slope 0.2. Equivariant: both inputs turn together and the dot products don't
+/// change.
+pub fn vn_leaky_relu<const D: usize>(q: Tensor<D>, d: Tensor<D>, vec_dim: usize) -> Tensor<D> {
+    let dot = (q.clone() * d.clone()).sum_dim(vec_dim);
+    let dd = (d.clone() * d.clone())
+        .sum_dim(vec_dim)
+        .add_scalar(DIRECTION_EPS);
+    let coef = (dot.clamp_max(0.0) / dd).mul_scalar(1.0 - SLOPE);
+    q - d * coef
+}
+
+/// A VN linear layer producing features and directions, then the leaky ReLU:
+/// `[.., 3, C_in] → [.., 3, C_out]`.
+#[derive(Module, Debug)]
+pub struct VnLeaky {
+    /// `C_in → 2·C_out`: the features, then the directions.
+    pub linear: VnLinear,
+    /// C_out.
+    pub channels: usize,
+}
+
+impl VnLeaky {
+    /// A block `c_in → c_out`.
+    pub fn new(c_in: usize, c_out: usize, device: &Device) -> Self {
+        Self {
+            linear: VnLinear::new(c_in, 2 * c_out, device),
+            channels: c_out,
+        }
+    }
+
+    /// `[.., 3, C_in] → [.., 3, C_out]` (vector axis second to last).
+    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        let e = self.linear.forward(x);
+        let c = self.channels;
+        vn_leaky_relu(e.clone().narrow(D - 1, 0, c), e.narrow(D - 1, c, c), D - 2)
+    }
+}
+
+/// The first VN edge convolution, on points: per edge (i, j) the three vectors x_i, x_j and
+/// x_i × x_j are mixed into C features and C directions, the leaky ReLU applied, the mean
+/// taken over the k neighbours, then a per-point VN leaky block.
+#[derive(Module, Debug)]
+pub struct VnPointEdge {
+    /// `[3, 2C]` weights of x_i, x_j, x_i × x_j for the features and the directions.
+    pub mix: Param<Tensor<2>>,
+    /// Per-point `C → C` block after the mean.
+    pub post: VnLeaky,
+    /// C.
+    pub channels: usize,
+}
+
+impl VnPointEdge {
+    /// An edge convolution with `c` output channels.
+    pub fn new(c: usize, device: &Device) -> Self {
+        Self {
+            mix: Param::from_tensor(Tensor::random(
+                [3, 2 * c],
+                burn::tensor::Distribution::Uniform(-1.0, 1.0),
+                device,
+            )),
+            post: VnLeaky::new(c, c, device),
+            channels: c,
+        }
+    }
+
+    /// `points`: `[B, N, 3]` (centred), `neighbours`: flat indices `[B·N·k]` into the `B·N`
+    /// points → `[B, N, 3, C]`.
+    pub fn forward(&self, points: Tensor<3>, neighbours: Tensor<1, Int>, k: usize) -> Tensor<4> {
+        let [b, n, _] = points.dims();
+        let c = self.channels;
+        let xj = points
+            .clone()
+            .reshape([b * n, 3])
+            .select(0, neighbours)
+            .reshape([b, n, k, 3]);
+        let xi = points.unsqueeze_dim::<4>(2).expand([b, n, k, 3]);
+        let cross = xi.clone().cross(xj.clone(), 3);
+        // [B, N, k, 3 (vector), 3 (x_i, x_j, x_i × x_j)] × [3, 2C]
+        let edge = Tensor::stack::<5>(vec![xi, xj, cross], 4).reshape([b * n * k * 3, 3]);
+        let e = edge.matmul(self.mix.val()).reshape([b, n, k, 3, 2 * c]);
+        let h = vn_leaky_relu(e.clone().narrow(4, 0, c), e.narrow(4, c, c), 3)
+            .mean_dim(2)
+            .reshape([b, n, 3, c]);
+        self.post.forward(h)
+    }
+}
+
+/// A later VN edge convolution: the VN linear map of the edge (f_i, f_j) computed per point
+/// (`P f_i + Q f_j`, k× cheaper than on every edge), gathered, the leaky ReLU, the mean over
+/// the neighbours, then a per-point VN leaky block.
+#[derive(Module, Debug)]
+pub struct VnEdge {
+    /// `C_in → 2·C_out` on f_i.
+    pub own: VnLinear,
+    /// `C_in → 2·C_out` on f_j.
+    pub neighbour: VnLinear,
+    /// Per-point `C_out → C_out` block after the mean.
+    pub post: VnLeaky,
+    /// C_out.
+    pub channels: usize,
+}
+
+impl VnEdge {
+    /// An edge convolution `c_in → c_out`.
+    pub fn new(c_in: usize, c_out: usize, device: &Device) -> Self {
+        Self {
+            own: VnLinear::new(c_in, 2 * c_out, device),
+            neighbour: VnLinear::new(c_in, 2 * c_out, device),
+            post: VnLeaky::new(c_out, c_out, device),
+            channels: c_out,
+        }
+    }
+
+    /// `features`: `[B, N, 3, C_in]`, `neighbours`: flat indices `[B·N·k]` → `[B, N, 3, C_out]`.
+    pub fn forward(&self, features: Tensor<4>, neighbours: Tensor<1, Int>, k: usize) -> Tensor<4> {
+        let [b, n, _, _] = features.dims();
+        let c = self.channels;
+        let own = self.own.forward(features.clone()).unsqueeze_dim::<5>(2);
+        let nb = self
+            .neighbour
+            .forward(features)
+            .reshape([b * n, 3 * 2 * c])
+            .select(0, neighbours)
+            .reshape([b, n, k, 3, 2 * c]);
+        let e = own + nb;
+        let h = vn_leaky_relu(e.clone().narrow(4, 0, c), e.narrow(4, c, c), 3)
+            .mean_dim(2)
+            .reshape([b, n, 3, c]);
+        self.post.forward(h)
+    }
+}
