@@ -7,6 +7,7 @@
 
 use crate::episode::{Cloud, Observation};
 use crate::geometry::farthest_point::farthest_point_indices;
+use crate::geometry::push_out::{push_out, PushOut};
 use crate::model::gumbel::{gumbel_hard, gumbel_noise};
 use crate::model::layers::{float_tensor, to_host};
 use crate::model::training::{init_network, load_config, load_network, sibling};
@@ -78,8 +79,12 @@ pub struct Sample {
     /// `[N_B]` per-point Procrustes weights of the anchor pairs; sums to 1.
     pub weights_anchor: Vec<f32>,
     /// The predicted cross-pose `placed_from_observed` (world frame): applied to the observed
-    /// action cloud it gives the predicted placement.
+    /// action cloud it gives the predicted placement. With the collision-aware push on, the
+    /// pose after it.
     pub transform: Isometry3<f64>,
+    /// The collision-aware push (`push_out` in the configuration): the pose before and after,
+    /// and how far it moved. None when the configuration has it off.
+    pub push: Option<PushOut>,
 }
 
 /// Milliseconds per inference stage.
@@ -89,7 +94,7 @@ pub struct StageTiming {
     pub prepare_ms: f64,
     /// p(z|X) forward pass.
     pub prior_ms: f64,
-    /// Gumbel draws + decoder forward for all K + Procrustes.
+    /// Gumbel draws + decoder forward for all K + Procrustes + the collision-aware push.
     pub decode_ms: f64,
 }
 
@@ -355,7 +360,6 @@ impl Predictor {
         let tr = to_host(decoded.transform.translation);
         let lat_a = to_host(decoded.latent_action);
         let lat_b = to_host(decoded.latent_anchor);
-        let decode_ms = ms(t2);
 
         let c = prep.offset_m;
         let to_world = Translation3::from(c);
@@ -369,7 +373,16 @@ impl Predictor {
             let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&rm));
             let t = Vector3::new(tr[r * 3] as f64, tr[r * 3 + 1] as f64, tr[r * 3 + 2] as f64);
             let centred = Isometry3::from_parts(Translation3::from(t), rotation);
-            let transform = to_world * centred * to_world.inverse();
+            let procrustes = to_world * centred * to_world.inverse();
+            let push = self.config.push_out.as_ref().map(|cfg| {
+                push_out(
+                    &observation.action.points_m,
+                    &observation.anchor.points_m,
+                    &procrustes,
+                    cfg,
+                )
+            });
+            let transform = push.as_ref().map_or(procrustes, |p| p.after);
             let world = |v: &[f32], i: usize| {
                 Point3::new(
                     (v[i * 3] as f64 + c.x) as f32,
@@ -416,8 +429,10 @@ impl Predictor {
                 weights_action: w_a[r * n..(r + 1) * n].to_vec(),
                 weights_anchor: w_b[r * m..(r + 1) * m].to_vec(),
                 transform,
+                push,
             });
         }
+        let decode_ms = ms(t2);
         Ok(Prediction {
             action_points_m: prep.action_m,
             anchor_points_m: prep.anchor_m,

@@ -116,6 +116,23 @@ impl EvalModel {
     }
 }
 
+impl EvalModel {
+    /// For a model whose configuration has the collision-aware push on: the same weights with
+    /// the push off (its ablation row); `None` otherwise.
+    pub fn without_push(&self) -> Option<Self> {
+        let config = self.predictor.config();
+        config.push_out?;
+        let mut config = config.clone();
+        config.push_out = None;
+        Some(Self {
+            label: format!("{} (no push)", self.label),
+            weights: self.weights.clone(),
+            weights_sha256: self.weights_sha256.clone(),
+            predictor: Predictor::from_network(self.predictor.network().clone(), config),
+        })
+    }
+}
+
 /// The table label of a variant: `TAX-PoseD (learned prior)`, `TAX-PoseD (uniform prior)`,
 /// `TAX-Pose`.
 pub fn variant_label(variant: Variant) -> &'static str {

@@ -4,3 +4,4 @@
 pub mod farthest_point;
 pub mod pose_error;
 pub mod procrustes;
+pub mod push_out;

@@ -72,6 +72,9 @@ pub const WEIGHT_ARCHETYPE: &str = "Procrustes";
 pub const WEIGHT_FIELD: &str = "weight";
 /// Archetype name of the per-sample outcome kept on the placement entity.
 pub const OUTCOME_ARCHETYPE: &str = "Outcome";
+/// Archetype of the collision-aware push of a sample: `moved_m`, `clearance_before_m`,
+/// `clearance_after_m`, `iterations`.
+pub const PUSH_ARCHETYPE: &str = "Push";
 
 /// `world/samples/{k}`: the root of sample k (cleared recursively at step k + 1).
 pub fn sample(k: usize) -> String {
@@ -102,6 +105,12 @@ pub fn sample_placement(k: usize) -> String {
 /// `world/samples/{k}/placement/mesh/{part}`: the action mesh under the `Transform3D` T_k.
 pub fn sample_placement_mesh(k: usize, part: &str) -> String {
     format!("{SAMPLES}/{k}/placement/mesh/{}", sanitize(part))
+}
+
+/// `world/samples/{k}/before_push`: X_A moved by the Procrustes pose, before the
+/// collision-aware push (configurations with the push on), with [`PUSH_ARCHETYPE`] components.
+pub fn sample_before_push(k: usize) -> String {
+    format!("{SAMPLES}/{k}/before_push")
 }
 
 /// `world/samples/{k}/label`: one point at the placement with the outcome as its label.
@@ -209,6 +218,10 @@ pub const TABLE: &[(&str, &str)] = &[
     (
         "world/samples/{k}/placement/mesh/{part}",
         "the action mesh moved by T_k (Transform3D)",
+    ),
+    (
+        "world/samples/{k}/before_push",
+        "X_A moved by the Procrustes pose before the collision-aware push (grey); `Push:moved_m`, `Push:clearance_before_m`, `Push:clearance_after_m`, `Push:iterations`",
     ),
     (
         "world/samples/{k}/label",

@@ -13,7 +13,9 @@ use super::summary;
 use crate::episode::{Episode, Mesh};
 use crate::infer::{Prediction, Sample};
 use nalgebra::{Isometry3, Point3};
-use rerun::external::arrow::array::{ArrayRef, BooleanArray, Float32Array, StringArray};
+use rerun::external::arrow::array::{
+    ArrayRef, BooleanArray, Float32Array, StringArray, UInt32Array,
+};
 use rerun::{AsComponents, RecordingStream};
 use std::sync::Arc;
 
@@ -478,6 +480,30 @@ fn log_sample(
             &rerun::LineStrips3D::new(strips)
                 .with_colors(strip_colors)
                 .with_radii(strip_radii),
+        )?;
+    }
+
+    if let Some(push) = &s.push {
+        let before = episode.observation.action.transformed(&push.before);
+        let f = |v: f64| Arc::new(Float32Array::from(vec![v as f32])) as ArrayRef;
+        let values = rerun::DynamicArchetype::new(paths::PUSH_ARCHETYPE)
+            .with_component_from_data("moved_m", f(push.moved_m.norm()))
+            .with_component_from_data("clearance_before_m", f(push.min_distance_before_m))
+            .with_component_from_data("clearance_after_m", f(push.min_distance_after_m))
+            .with_component_from_data(
+                "iterations",
+                Arc::new(UInt32Array::from(vec![push.iterations as u32])) as ArrayRef,
+            );
+        rec.log(
+            paths::sample_before_push(k),
+            &[
+                &cloud(
+                    &before.points_m,
+                    colormap::UNKNOWN,
+                    RADIUS_PLACEMENT_M * 0.6,
+                ) as &dyn AsComponents,
+                &values,
+            ],
         )?;
     }
 

@@ -131,6 +131,24 @@ pub struct SampleReport {
     pub failure: Option<String>,
     /// The oracle's human phrase, e.g. `collision: 7.2 mm into rack1`.
     pub reason: Option<String>,
+    /// The collision-aware push, where the configuration has it on (omitted otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub push: Option<PushReport>,
+}
+
+/// What the collision-aware push did to one sample (metres).
+#[derive(Clone, Debug, Serialize)]
+pub struct PushReport {
+    /// The Procrustes pose before the push, 4×4 row-major (`transform` is the one after).
+    pub transform_before: [[f64; 4]; 4],
+    /// Length of the translation applied, metres.
+    pub moved_m: f64,
+    /// Smallest placed-mug-to-anchor distance before, metres (capped at the clearance).
+    pub clearance_before_m: f64,
+    /// The same after.
+    pub clearance_after_m: f64,
+    /// Push iterations run.
+    pub iterations: usize,
 }
 
 /// Mode coverage.
@@ -210,6 +228,13 @@ impl EpisodeReport {
                 success: a.verdict.as_ref().map(|v| v.success),
                 failure: a.verdict.as_ref().and_then(|v| v.failure.clone()),
                 reason: a.verdict.as_ref().map(|v| v.reason.clone()),
+                push: s.push.as_ref().map(|p| PushReport {
+                    transform_before: matrix(&p.before),
+                    moved_m: p.moved_m.norm(),
+                    clearance_before_m: p.min_distance_before_m,
+                    clearance_after_m: p.min_distance_after_m,
+                    iterations: p.iterations,
+                }),
             })
             .collect();
         Self {

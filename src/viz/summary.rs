@@ -6,6 +6,7 @@ use super::analysis::{EpisodeAnalysis, SampleAnalysis};
 use super::colormap::LogScale;
 use super::log::PRIOR_DECADES;
 use crate::episode::Episode;
+use crate::geometry::push_out::{rank_by_push_score, PushOut};
 use crate::infer::Prediction;
 use std::fmt::Write as _;
 
@@ -89,6 +90,21 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
     }
     for (i, sa) in analysis.samples.iter().enumerate() {
         let _ = writeln!(s, "- {}", sample_line(i, episode, sa));
+    }
+    let pushes: Vec<PushOut> = prediction.samples.iter().filter_map(|x| x.push).collect();
+    if !pushes.is_empty() && pushes.len() == prediction.samples.len() {
+        let order = rank_by_push_score(&pushes);
+        let moved_mm: Vec<String> = pushes
+            .iter()
+            .map(|p| format!("{:.1}", p.moved_m.norm() * 1e3))
+            .collect();
+        let ranked: Vec<String> = order.iter().map(|i| i.to_string()).collect();
+        let _ = writeln!(
+            s,
+            "\ncollision-aware push (observation only): moved {} mm per sample; ranked by clearance reached minus distance pushed: {}",
+            moved_mm.join(" / "),
+            ranked.join(", ")
+        );
     }
     let _ = writeln!(s, "\n### colour scales\n");
     if !prediction.prior_anchor.is_empty() {

@@ -80,6 +80,7 @@ pub(crate) fn synthetic(k: usize) -> (Episode, Prediction) {
                 weights_action: wa,
                 weights_anchor: wb,
                 transform,
+                push: None,
             }
         })
         .collect();
@@ -319,4 +320,43 @@ fn save_is_atomic_and_reads_back() {
     drop(rec);
     assert!(!target2.exists());
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+}
+
+#[test]
+fn the_push_is_logged_before_and_after_with_how_far_it_moved() {
+    let (ep, mut pred) = synthetic(2);
+    let before = pred.samples[0].transform;
+    let moved = Vector3::new(0.0, 0.0, 0.004);
+    pred.samples[0].push = Some(crate::geometry::push_out::PushOut {
+        before,
+        after: Translation3::from(moved) * before,
+        moved_m: moved,
+        min_distance_before_m: 0.001,
+        min_distance_after_m: 0.006,
+        iterations: 3,
+    });
+    pred.samples[0].transform = Translation3::from(moved) * before;
+    let a = EpisodeAnalysis::new(&ep, &pred, &verdicts(2));
+    let rb = record(&ep, &pred, &a);
+    let ents = rb.entities();
+    assert!(ents.contains(&paths::sample_before_push(0)), "{ents:?}");
+    assert!(
+        !ents.contains(&paths::sample_before_push(1)),
+        "no push, no entity"
+    );
+    let path = paths::sample_before_push(0);
+    let got = rb.f32s(&path, "Push:moved_m");
+    assert_eq!(got.len(), 1);
+    assert!((got[0].1[0] - 0.004).abs() < 1e-7, "{got:?}");
+    let after = rb.f32s(&path, "Push:clearance_after_m");
+    assert!((after[0].1[0] - 0.006).abs() < 1e-7);
+    // The grey cloud is the pre-push placement: 4 mm below the logged placement.
+    let pre = rb.positions(&path);
+    let post = rb.positions(&paths::sample_placement(0));
+    let dz = post[0].1[0][2] - pre[0].1[0][2];
+    assert!((dz - 0.004).abs() < 1e-5, "{dz}");
+    let report = EpisodeReport::new(&ep, &pred, &a, Default::default());
+    let push = report.samples[0].push.as_ref().expect("push in the report");
+    assert!((push.moved_m - 0.004).abs() < 1e-12);
+    assert!(report.samples[1].push.is_none());
 }

@@ -43,6 +43,10 @@ pub struct EvalArgs {
     /// (same decoder weights): the TAX-PoseD (uniform prior) row.
     #[arg(long)]
     pub with_uniform_prior: bool,
+    /// Also evaluate each model that pushes its placements out of the anchor cloud with the
+    /// push off (same weights): the "(no push)" ablation rows.
+    #[arg(long)]
+    pub without_push: bool,
     /// No per-cell progress lines.
     #[arg(long)]
     pub quiet: bool,
@@ -63,8 +67,18 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             None
         };
+        let ablations: Vec<EvalModel> = if args.without_push {
+            [Some(&model), uniform.as_ref()]
+                .into_iter()
+                .flatten()
+                .filter_map(EvalModel::without_push)
+                .collect()
+        } else {
+            Vec::new()
+        };
         models.push(model);
         models.extend(uniform);
+        models.extend(ablations);
     }
     let opts = EvalOptions {
         racks: args.racks.clone(),

@@ -1,0 +1,276 @@
+//! The collision-aware correction after Procrustes: push the placed action cloud out of the
+//! anchor cloud by small translations, from the two observed clouds only (no meshes, no
+//! targets, no oracle).
+//!
+//! Each iteration finds the placed action points closer than the clearance c to an anchor
+//! point, moves the cloud along the mean of the unit vectors from their nearest anchor points
+//! to them, by the largest shortfall (c − d) clipped to the step bounds, and the iterate with
+//! the largest minimum action-to-anchor distance is kept (the start included, so a placement
+//! that is already clear is never moved).
+
+use crate::model::config::PushOutConfig;
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use std::collections::HashMap;
+
+/// What the push did to one placement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PushOut {
+    /// The cross-pose before the push (`placed_from_observed`, world frame).
+    pub before: Isometry3<f64>,
+    /// The cross-pose after it: `Translation(moved) · before`.
+    pub after: Isometry3<f64>,
+    /// The translation applied, world frame, metres.
+    pub moved_m: Vector3<f64>,
+    /// Smallest placed-action-to-anchor distance before, metres, capped at the clearance.
+    pub min_distance_before_m: f64,
+    /// The same after, metres, capped at the clearance.
+    pub min_distance_after_m: f64,
+    /// Iterations run (0: the placement was already clear).
+    pub iterations: usize,
+}
+
+impl PushOut {
+    /// A plausibility score from the observation alone, metres (higher is better): the
+    /// clearance reached minus the distance pushed. A placement that was clear scores the full
+    /// clearance; one that had to be moved far, or could not be cleared, scores low. Ranks the
+    /// K samples (see [`rank_by_push_score`]).
+    pub fn score_m(&self) -> f64 {
+        self.min_distance_after_m - self.moved_m.norm()
+    }
+}
+
+/// Sample indices ordered by [`PushOut::score_m`], best first (stable for equal scores).
+pub fn rank_by_push_score(pushes: &[PushOut]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..pushes.len()).collect();
+    order.sort_by(|&a, &b| pushes[b].score_m().total_cmp(&pushes[a].score_m()));
+    order
+}
+
+/// Anchor points hashed into cubic cells of the clearance's size, for radius queries.
+struct Grid<'a> {
+    cell_m: f64,
+    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+    points: &'a [Point3<f32>],
+}
+
+impl<'a> Grid<'a> {
+    fn key(&self, p: &Point3<f64>) -> (i64, i64, i64) {
+        // `as` saturates on huge or non-finite values: never a panic.
+        (
+            (p.x / self.cell_m).floor() as i64,
+            (p.y / self.cell_m).floor() as i64,
+            (p.z / self.cell_m).floor() as i64,
+        )
+    }
+
+    fn new(points: &'a [Point3<f32>], cell_m: f64) -> Self {
+        let mut g = Self {
+            cell_m,
+            cells: HashMap::new(),
+            points,
+        };
+        for (i, p) in points.iter().enumerate() {
+            let k = g.key(&p.cast::<f64>());
+            g.cells.entry(k).or_default().push(i as u32);
+        }
+        g
+    }
+
+    /// The nearest anchor point within one cell size of `p`, with its distance.
+    fn nearest(&self, p: &Point3<f64>) -> Option<(f64, Point3<f64>)> {
+        let (x, y, z) = self.key(p);
+        let mut best: Option<(f64, Point3<f64>)> = None;
+        for dx in -1..=1i64 {
+            for dy in -1..=1i64 {
+                for dz in -1..=1i64 {
+                    let k = (
+                        x.saturating_add(dx),
+                        y.saturating_add(dy),
+                        z.saturating_add(dz),
+                    );
+                    let Some(ids) = self.cells.get(&k) else {
+                        continue;
+                    };
+                    for &i in ids {
+                        let q = self.points[i as usize].cast::<f64>();
+                        let d = (p - q).norm();
+                        if d <= self.cell_m && best.is_none_or(|(bd, _)| d < bd) {
+                            best = Some((d, q));
+                        }
+                    }
+                }
+            }
+        }
+        best
+    }
+}
+
+/// One pass over the placed points: the smallest distance (capped at the clearance), the
+/// push direction (unnormalised mean of unit vectors away from the anchor) and the largest
+/// shortfall.
+fn contacts(
+    grid: &Grid,
+    placed: &[Point3<f64>],
+    offset: &Vector3<f64>,
+    c: f64,
+) -> (f64, Vector3<f64>, f64) {
+    let mut min_d = c;
+    let mut dir = Vector3::zeros();
+    let mut count = 0usize;
+    let mut shortfall: f64 = 0.0;
+    for p in placed {
+        let p = p + offset;
+        if let Some((d, q)) = grid.nearest(&p) {
+            if d < c {
+                min_d = min_d.min(d);
+                shortfall = shortfall.max(c - d);
+                if d > 1e-9 {
+                    dir += (p - q) / d;
+                    count += 1;
+                }
+            }
+        }
+    }
+    if count > 0 {
+        dir /= count as f64;
+    }
+    (min_d, dir, shortfall)
+}
+
+/// Pushes `action_m` (the observed action cloud, world frame), placed by
+/// `placed_from_observed`, out of `anchor_m` (the observed anchor cloud, world frame) to the
+/// configured clearance. Bounded time: at most `iterations` passes over the action points, each
+/// a 27-cell lookup per point.
+pub fn push_out(
+    action_m: &[Point3<f32>],
+    anchor_m: &[Point3<f32>],
+    placed_from_observed: &Isometry3<f64>,
+    config: &PushOutConfig,
+) -> PushOut {
+    let c = config.clearance_m;
+    let grid = Grid::new(anchor_m, c);
+    let placed: Vec<Point3<f64>> = action_m
+        .iter()
+        .map(|p| placed_from_observed * p.cast::<f64>())
+        .collect();
+    let mut offset = Vector3::zeros();
+    let (d0, mut dir, mut shortfall) = contacts(&grid, &placed, &offset, c);
+    let (mut best_d, mut best_offset) = (d0, offset);
+    let mut iterations = 0;
+    while iterations < config.iterations && shortfall > 0.0 {
+        let norm = dir.norm();
+        if norm < 1e-9 {
+            break; // enclosed evenly: no direction to push in
+        }
+        let step = shortfall.clamp(config.min_step_m, config.max_step_m);
+        offset += dir / norm * step;
+        iterations += 1;
+        let (d, next_dir, next_short) = contacts(&grid, &placed, &offset, c);
+        if d > best_d {
+            best_d = d;
+            best_offset = offset;
+        }
+        dir = next_dir;
+        shortfall = next_short;
+    }
+    PushOut {
+        before: *placed_from_observed,
+        after: Translation3::from(best_offset) * placed_from_observed,
+        moved_m: best_offset,
+        min_distance_before_m: d0,
+        min_distance_after_m: best_d,
+        iterations,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plane(z: f32, spacing: f32, n: i32) -> Vec<Point3<f32>> {
+        let mut v = Vec::new();
+        for i in -n..=n {
+            for j in -n..=n {
+                v.push(Point3::new(i as f32 * spacing, j as f32 * spacing, z));
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn a_cloud_sunk_into_a_plane_is_pushed_out_along_its_normal() {
+        // Anchor: a plane at z = 0, 3 mm spacing. Action: a small patch 2 mm above it, placed
+        // 3 mm down by T (so 1 mm below the plane).
+        let anchor = plane(0.0, 0.003, 10);
+        let action = plane(0.002, 0.003, 3);
+        let t = Isometry3::translation(0.0, 0.0, -0.003);
+        let cfg = PushOutConfig::default();
+        let r = push_out(&action, &anchor, &t, &cfg);
+        assert!(r.min_distance_before_m < 0.002, "{r:?}");
+        assert!(r.min_distance_after_m > r.min_distance_before_m, "{r:?}");
+        // Mostly along the normal; the cloud starts below the plane, and pushing down gets
+        // it clear as well: either way the move is vertical.
+        assert!(r.moved_m.z.abs() > 5.0 * r.moved_m.xy().norm(), "{r:?}");
+        assert!(r.iterations >= 1);
+        assert!((r.after.translation.vector - (t.translation.vector + r.moved_m)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_clear_placement_is_not_moved() {
+        let anchor = plane(0.0, 0.003, 10);
+        let action = plane(0.05, 0.003, 3);
+        let t = Isometry3::identity();
+        let r = push_out(&action, &anchor, &t, &PushOutConfig::default());
+        assert_eq!(r.iterations, 0);
+        assert_eq!(r.moved_m, Vector3::zeros());
+        assert_eq!(r.after, t);
+        assert_eq!(
+            r.min_distance_before_m,
+            PushOutConfig::default().clearance_m
+        );
+    }
+
+    #[test]
+    fn the_move_is_bounded_by_the_iterations_and_largest_step() {
+        let anchor = plane(0.0, 0.003, 10);
+        let action = plane(0.0, 0.003, 3);
+        let cfg = PushOutConfig::default();
+        let r = push_out(&action, &anchor, &Isometry3::identity(), &cfg);
+        assert!(r.iterations <= cfg.iterations);
+        assert!(r.moved_m.norm() <= cfg.max_step_m * cfg.iterations as f64 + 1e-12);
+    }
+
+    #[test]
+    fn the_score_ranks_clear_placements_first() {
+        let anchor = plane(0.0, 0.003, 10);
+        let action = plane(0.002, 0.003, 3);
+        let cfg = PushOutConfig::default();
+        let sunk = push_out(
+            &action,
+            &anchor,
+            &Isometry3::translation(0.0, 0.0, -0.003),
+            &cfg,
+        );
+        let clear = push_out(
+            &action,
+            &anchor,
+            &Isometry3::translation(0.0, 0.0, 0.05),
+            &cfg,
+        );
+        assert!(clear.score_m() > sunk.score_m());
+        assert_eq!(rank_by_push_score(&[sunk, clear, sunk]), vec![1, 0, 2]);
+    }
+
+    #[test]
+    fn absurd_coordinates_finish() {
+        let anchor = vec![Point3::new(1e30f32, -1e30, 0.0), Point3::origin()];
+        let action = vec![Point3::new(1e30f32, -1e30, 0.0)];
+        let r = push_out(
+            &action,
+            &anchor,
+            &Isometry3::identity(),
+            &PushOutConfig::default(),
+        );
+        assert!(r.iterations <= PushOutConfig::default().iterations);
+    }
+}
