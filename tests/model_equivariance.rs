@@ -243,6 +243,17 @@ fn the_shipped_predictor_conjugates_every_cross_pose_from_raw_clouds() {
                 (sy.action_index, sy.anchor_index),
                 "trial {trial} sample {i}: the same seed draws the same latent points"
             );
+            if let (Some(px), Some(py)) = (&sx.push, &sy.push) {
+                let (deg, m) = pose_gap(&(tb * px.before * ta.inverse()), &py.before);
+                eprintln!(
+                    "trial {trial} sample {i}: before the push {deg:.4}° {:.4} mm; pushed {:.2} / {:.2} mm in {} / {} iterations",
+                    m * 1e3,
+                    px.moved_m.norm() * 1e3,
+                    py.moved_m.norm() * 1e3,
+                    px.iterations,
+                    py.iterations
+                );
+            }
             let expect = tb * sx.transform * ta.inverse();
             let (deg, m) = pose_gap(&expect, &sy.transform);
             assert!(

@@ -182,12 +182,21 @@ fn presets_validate_and_round_trip_through_json() {
 }
 
 #[test]
-fn shipped_weights_are_the_cpu_small_preset() {
-    // `--config cpu-small` must rebuild the network in assets/, so the README's training
-    // command makes what is shipped.
+fn shipped_weights_are_the_cpu_equi_preset_and_the_paper_architecture_rows_still_load() {
+    // `--config cpu-equi` must rebuild the network the default Predictor loads, so the
+    // README's training command makes what is shipped.
     let weights = Predictor::default_weights();
     let shipped = taxposed::model::training::load_config(&weights).unwrap();
-    assert_eq!(shipped, ModelConfig::cpu_default());
+    assert_eq!(shipped, ModelConfig::cpu_equi());
+    let predictor = Predictor::load(&weights).unwrap();
+    assert_eq!(predictor.config(), &ModelConfig::cpu_equi());
+    // The paper's architecture (DGCNN, cpu-small) keeps its weights and its table rows.
+    let paper_arch = weights.with_file_name("cpu-small").join("taxposed.bpk");
+    assert_eq!(
+        taxposed::model::training::load_config(&paper_arch).unwrap(),
+        ModelConfig::cpu_default()
+    );
+    Predictor::load(&paper_arch).unwrap();
     let taxpose = weights.with_file_name("baselines").join("taxpose.bpk");
     let baseline = taxposed::model::training::load_config(&taxpose).unwrap();
     let expected = ModelConfig {

@@ -2,11 +2,19 @@
 //! anchor cloud by small translations, from the two observed clouds only (no meshes, no
 //! targets, no oracle).
 //!
-//! Each iteration finds the placed action points closer than the clearance c to an anchor
-//! point, moves the cloud along the mean of the unit vectors from their nearest anchor points
-//! to them, by the largest shortfall (c − d) clipped to the step bounds, and the iterate with
-//! the largest minimum action-to-anchor distance is kept (the start included, so a placement
-//! that is already clear is never moved).
+//! Each iteration takes every pair of a placed action point and an anchor point closer than
+//! the clearance c and moves the cloud by `s · Σ w u / Σ w`: u the unit vector from the anchor
+//! point to the action point, w = c − d, and s the largest shortfall `max (c − d)`, at most the
+//! largest step. The mean vector is not normalised, so contacts that push opposite ways cancel
+//! into a short move instead of a jump. It stops when nothing is closer than c, or after the
+//! iteration budget.
+//!
+//! Every quantity is a continuous function of the two clouds (a pair's weight goes to 0 as it
+//! leaves the clearance, and there is no arg-max over iterates or neighbours), and depends
+//! only on distances and difference vectors, so the push commutes with rigid motions of the
+//! scene up to float rounding: the whole `Predictor` stays SE(3) bi-equivariant. (The
+//! yardstick's rule, nearest neighbours and the best of 20 iterates, is not continuous: a
+//! rounding-level change of the input flipped its choice by millimetres.)
 
 use crate::model::config::PushOutConfig;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
@@ -76,10 +84,9 @@ impl<'a> Grid<'a> {
         g
     }
 
-    /// The nearest anchor point within one cell size of `p`, with its distance.
-    fn nearest(&self, p: &Point3<f64>) -> Option<(f64, Point3<f64>)> {
+    /// Calls `f(d, q)` for every anchor point q within one cell size of `p` (distance d).
+    fn within(&self, p: &Point3<f64>, mut f: impl FnMut(f64, Point3<f64>)) {
         let (x, y, z) = self.key(p);
-        let mut best: Option<(f64, Point3<f64>)> = None;
         for dx in -1..=1i64 {
             for dy in -1..=1i64 {
                 for dz in -1..=1i64 {
@@ -94,20 +101,19 @@ impl<'a> Grid<'a> {
                     for &i in ids {
                         let q = self.points[i as usize].cast::<f64>();
                         let d = (p - q).norm();
-                        if d <= self.cell_m && best.is_none_or(|(bd, _)| d < bd) {
-                            best = Some((d, q));
+                        if d < self.cell_m {
+                            f(d, q);
                         }
                     }
                 }
             }
         }
-        best
     }
 }
 
-/// One pass over the placed points: the smallest distance (capped at the clearance), the
-/// push direction (unnormalised mean of unit vectors away from the anchor) and the largest
-/// shortfall.
+/// One pass over the placed points: the smallest distance (capped at the clearance), the mean
+/// push direction `Σ w u / Σ w` (w = c − d) over the pairs closer than c (length ≤ 1), and the
+/// largest shortfall `c − d`.
 fn contacts(
     grid: &Grid,
     placed: &[Point3<f64>],
@@ -116,25 +122,21 @@ fn contacts(
 ) -> (f64, Vector3<f64>, f64) {
     let mut min_d = c;
     let mut dir = Vector3::zeros();
-    let mut count = 0usize;
-    let mut shortfall: f64 = 0.0;
+    let mut total_w = 0.0;
     for p in placed {
         let p = p + offset;
-        if let Some((d, q)) = grid.nearest(&p) {
-            if d < c {
-                min_d = min_d.min(d);
-                shortfall = shortfall.max(c - d);
-                if d > 1e-9 {
-                    dir += (p - q) / d;
-                    count += 1;
-                }
+        grid.within(&p, |d, q| {
+            min_d = min_d.min(d);
+            if d > 1e-12 {
+                dir += (p - q) * ((c - d) / d);
+                total_w += c - d;
             }
-        }
+        });
     }
-    if count > 0 {
-        dir /= count as f64;
+    if total_w > 0.0 {
+        dir /= total_w;
     }
-    (min_d, dir, shortfall)
+    (min_d, dir, c - min_d)
 }
 
 /// Pushes `action_m` (the observed action cloud, world frame), placed by
@@ -155,30 +157,22 @@ pub fn push_out(
         .collect();
     let mut offset = Vector3::zeros();
     let (d0, mut dir, mut shortfall) = contacts(&grid, &placed, &offset, c);
-    let (mut best_d, mut best_offset) = (d0, offset);
+    let mut d_now = d0;
     let mut iterations = 0;
     while iterations < config.iterations && shortfall > 0.0 {
-        let norm = dir.norm();
-        if norm < 1e-9 {
+        if dir.norm() < 1e-9 {
             break; // enclosed evenly: no direction to push in
         }
-        let step = shortfall.clamp(config.min_step_m, config.max_step_m);
-        offset += dir / norm * step;
+        offset += dir * shortfall.min(config.max_step_m);
         iterations += 1;
-        let (d, next_dir, next_short) = contacts(&grid, &placed, &offset, c);
-        if d > best_d {
-            best_d = d;
-            best_offset = offset;
-        }
-        dir = next_dir;
-        shortfall = next_short;
+        (d_now, dir, shortfall) = contacts(&grid, &placed, &offset, c);
     }
     PushOut {
         before: *placed_from_observed,
-        after: Translation3::from(best_offset) * placed_from_observed,
-        moved_m: best_offset,
+        after: Translation3::from(offset) * placed_from_observed,
+        moved_m: offset,
         min_distance_before_m: d0,
-        min_distance_after_m: best_d,
+        min_distance_after_m: d_now,
         iterations,
     }
 }

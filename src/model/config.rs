@@ -65,13 +65,12 @@ pub enum PoseLossForm {
 }
 
 /// The collision-aware correction after Procrustes: the placed observed mug cloud is pushed
-/// out of the observed anchor cloud in small translation steps (observation only).
+/// out of the observed anchor cloud in small translation steps (observation only; see
+/// [`crate::geometry::push_out`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PushOutConfig {
     /// Wanted clearance between the placed action points and the anchor points, metres.
     pub clearance_m: f64,
-    /// Smallest and largest step, metres.
-    pub min_step_m: f64,
     /// Largest step, metres.
     pub max_step_m: f64,
     /// Iterations at most.
@@ -79,11 +78,10 @@ pub struct PushOutConfig {
 }
 
 impl Default for PushOutConfig {
-    /// The yardstick's setting: 6 mm clearance, steps of 0.5–2 mm, 20 iterations.
+    /// The yardstick's clearance and budget: 6 mm, steps of at most 2 mm, 20 iterations.
     fn default() -> Self {
         Self {
             clearance_m: 0.006,
-            min_step_m: 0.0005,
             max_step_m: 0.002,
             iterations: 20,
         }
@@ -326,8 +324,7 @@ impl ModelConfig {
             p.clearance_m.is_finite()
                 && p.clearance_m > 0.0
                 && p.clearance_m <= 0.05
-                && p.min_step_m > 0.0
-                && p.max_step_m >= p.min_step_m
+                && p.max_step_m > 0.0
                 && p.max_step_m <= 0.05
                 && p.iterations <= 1000
         });
@@ -350,13 +347,10 @@ impl ModelConfig {
             (self.ff > 0, "ff must be positive"),
             (self.encoder_width >= 4, "encoder_width must be at least 4"),
             (self.gumbel_tau > 0.0, "gumbel_tau must be positive"),
-            (
-                vn_ok,
-                "vector_neurons needs a positive finite scale",
-            ),
+            (vn_ok, "vector_neurons needs a positive finite scale"),
             (
                 push_ok,
-                "push_out needs 0 < clearance ≤ 5 cm, 0 < min step ≤ max step ≤ 5 cm, ≤ 1000 iterations",
+                "push_out needs 0 < clearance ≤ 5 cm, 0 < max step ≤ 5 cm, ≤ 1000 iterations",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
