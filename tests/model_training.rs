@@ -141,29 +141,35 @@ fn one_training_step_gives_finite_nonzero_gradients_to_every_parameter_group() {
     }
 }
 
-#[test]
-fn tiny_overfit_loss_falls_tenfold() {
-    // One sample, 200 steps: the pose loss must fall by 100× (the issue asks for 10×), averaged
-    // over the last 10 steps so one lucky draw does not pass it.
-    let config = ModelConfig::tiny();
+/// Overfits one sample for `steps` Adam steps (lr 1e-3, global clip `clip_norm`), asserting
+/// finite losses and gradients; returns the pose loss of the first step and the mean of the
+/// last 10, so one lucky draw does not pass a test.
+fn overfit(config: ModelConfig, clip_norm: f64, steps: usize) -> (f64, f64) {
     let settings = OptimSettings {
         learning_rate: 1e-3,
-        clip_norm: 1e3,
+        clip_norm,
         epsilon: 1e-8,
     };
-    let mut trainer = Trainer::new(config.clone(), 5, settings).unwrap();
+    let mut trainer = Trainer::new(config, 5, settings).unwrap();
     let batch = trainer.batch(&[example(7)]).unwrap();
     let weights = LossWeights::for_stage(Variant::LearnedPrior, Stage::Posterior);
     let pose =
         |l: &taxposed::model::training::LossValues| l.displacement + l.direct + 0.1 * l.consistency;
     let start = pose(&trainer.step(&batch, &weights).losses);
     let mut last = Vec::new();
-    for _ in 0..200 {
+    for _ in 0..steps {
         let r = trainer.step(&batch, &weights);
         assert!(r.losses.total.is_finite() && r.grad_norm.is_finite());
         last.push(pose(&r.losses));
     }
     let tail: f64 = last[last.len() - 10..].iter().sum::<f64>() / 10.0;
+    (start, tail)
+}
+
+#[test]
+fn tiny_overfit_loss_falls_tenfold() {
+    // One sample, 200 steps: the pose loss must fall by 100× (the issue asks for 10×).
+    let (start, tail) = overfit(ModelConfig::tiny(), 1e3, 200);
     eprintln!("tiny overfit: pose loss {start:.4} → {tail:.5} (mean of the last 10 of 200 steps)");
     assert!(tail < start / 100.0, "pose loss {start} → {tail}");
 }
@@ -290,25 +296,11 @@ fn tiny_equi_overfit_loss_falls_tenfold() {
     // linearly, not quadratically) must fall 10× over 300 steps, mean of the last 10. Its
     // TAX-Pose variant: with a latent, every step draws a new p_A, p_B from q(z|Y) and so a new
     // centring of both clouds, which is not one sample to overfit.
-    let config = ModelConfig::tiny_equi().with_variant_set(Variant::TaxPose);
-    let settings = OptimSettings {
-        learning_rate: 1e-3,
-        clip_norm: 1.0,
-        epsilon: 1e-8,
-    };
-    let mut trainer = Trainer::new(config.clone(), 5, settings).unwrap();
-    let batch = trainer.batch(&[example(7)]).unwrap();
-    let weights = LossWeights::for_stage(Variant::LearnedPrior, Stage::Posterior);
-    let pose =
-        |l: &taxposed::model::training::LossValues| l.displacement + l.direct + 0.1 * l.consistency;
-    let start = pose(&trainer.step(&batch, &weights).losses);
-    let mut last = Vec::new();
-    for _ in 0..300 {
-        let r = trainer.step(&batch, &weights);
-        assert!(r.losses.total.is_finite() && r.grad_norm.is_finite());
-        last.push(pose(&r.losses));
-    }
-    let tail: f64 = last[last.len() - 10..].iter().sum::<f64>() / 10.0;
+    let (start, tail) = overfit(
+        ModelConfig::tiny_equi().with_variant_set(Variant::TaxPose),
+        1.0,
+        300,
+    );
     eprintln!(
         "tiny-equi overfit: pose loss {start:.4} → {tail:.5} (mean of the last 10 of 300 steps)"
     );

@@ -114,9 +114,7 @@ impl EvalModel {
             predictor: Predictor::from_network(network, config),
         })
     }
-}
 
-impl EvalModel {
     /// For a model whose configuration has the collision-aware push on: the same weights with
     /// the push off (its ablation row); `None` otherwise.
     pub fn without_push(&self) -> Option<Self> {

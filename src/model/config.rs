@@ -148,7 +148,8 @@ pub struct ModelConfig {
 }
 
 impl ModelConfig {
-    /// The CPU default (`cpu-small`), the network shipped in `assets/`, chosen by measurement
+    /// The paper's architecture at CPU sizes (`cpu-small`, shipped until session 4, now in
+    /// `assets/cpu-small/`), chosen by measurement
     /// on this project's 2-core machine: 160 points per object, width 96, k 12, edge
     /// convolutions 32/32/64/96, ff 192, 4 heads, encoder width 16 with 16 ball neighbours. The
     /// DGCNN edge tensors `[B, N, k, C]` dominate the cost, so points, k and edge channels were
@@ -192,30 +193,21 @@ impl ModelConfig {
     pub fn cpu_equi() -> Self {
         Self {
             name: "cpu-equi".into(),
-            variant: Variant::LearnedPrior,
             points_action: 128,
             points_anchor: 192,
             width: 128,
             edge_channels: vec![32, 32, 32],
             k: 16,
-            heads: 4,
             ff: 256,
             head_hidden: vec![64],
             prior_hidden: vec![64, 64],
-            encoder_width: 16,
-            sa1_ratio: 0.2,
-            sa1_radius_m: 0.2,
-            sa2_ratio: 0.25,
-            sa2_radius_m: 0.4,
-            ball_neighbours: 16,
-            gumbel_tau: 1.0,
             vector_neurons: Some(VectorNeuronsConfig {
                 scale_per_m: 10.0,
                 weights: PointWeights::Softplus,
             }),
             pose_loss: Some(PoseLossForm::MeanDistanceDm),
             push_out: Some(PushOutConfig::default()),
-            anchor_flow: None,
+            ..Self::cpu_default()
         }
     }
 
