@@ -205,3 +205,25 @@ fn shipped_weights_are_the_cpu_equi_preset_and_the_paper_architecture_rows_still
     };
     assert_eq!(baseline, expected);
 }
+
+#[test]
+fn fine_tuning_may_change_the_recipe_but_not_the_network() {
+    let shipped = ModelConfig::cpu_equi();
+    let mut recipe = shipped.clone();
+    recipe.name = "cpu-equi-action".into();
+    recipe.anchor_flow = Some(false);
+    recipe.push_out = None;
+    recipe.pose_loss = None;
+    assert!(recipe.same_network_as(&shipped));
+    assert!(shipped.same_network_as(&recipe));
+    let mut wider = shipped.clone();
+    wider.width += 8;
+    assert!(!wider.same_network_as(&shipped));
+    let other_variant = shipped.clone().with_variant_set(Variant::TaxPose);
+    assert!(!other_variant.same_network_as(&shipped));
+    let dgcnn = ModelConfig {
+        vector_neurons: None,
+        ..shipped.clone()
+    };
+    assert!(!dgcnn.same_network_as(&shipped));
+}

@@ -286,6 +286,20 @@ impl ModelConfig {
         self.anchor_flow.unwrap_or(true)
     }
 
+    /// Whether weights trained with `other` load into this configuration and mean the same
+    /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
+    /// `anchor_flow`), which change the loss, the Procrustes pairs or the inference
+    /// post-processing and no tensor's shape or role. Used by `train --init` to fine-tune with
+    /// another recipe.
+    pub fn same_network_as(&self, other: &ModelConfig) -> bool {
+        let mut recipe_free = other.clone();
+        recipe_free.name.clone_from(&self.name);
+        recipe_free.pose_loss = self.pose_loss;
+        recipe_free.push_out = self.push_out;
+        recipe_free.anchor_flow = self.anchor_flow;
+        &recipe_free == self
+    }
+
     /// The pose-loss form in effect.
     pub fn pose_loss_form(&self) -> PoseLossForm {
         self.pose_loss.unwrap_or(PoseLossForm::SumSquaredM)

@@ -307,16 +307,17 @@ fn setup(
 }
 
 /// The network of `config` with the weights at `init` (`.bpk`, its `.json` config beside it),
-/// which must have been trained with the same model configuration.
+/// which must have been trained with the same network ([`ModelConfig::same_network_as`]: the
+/// loss recipe may differ).
 fn init_from_weights(
     config: &ModelConfig,
     init: &Path,
     device: &Device,
 ) -> Result<TaxPoseD, TrainError> {
     let trained_with = load_config(init)?;
-    if &trained_with != config {
+    if !config.same_network_as(&trained_with) {
         return Err(TrainError::Setup(format!(
-            "--init {}: the configuration of these weights ({} {}) differs from the one asked for ({} {}); pass the --config they were trained with",
+            "--init {}: the network of these weights ({} {}) differs from the one asked for ({} {}); pass the --config they were trained with",
             init.display(),
             trained_with.name,
             trained_with.variant.as_str(),
