@@ -4,8 +4,11 @@
 //!    start and model load (median of 5), recording size, peak RSS (`/usr/bin/time -f %M`),
 //!    and the report's per-stage times.
 //! 2. 50 episodes (recordings/*.mcap cycled) in one run vs 50 separate runs.
+//! 3. `viz recordings/2racks.mcap --sweep --samples 16`: the latent sweep (every anchor point
+//!    the model sees decoded and judged; target < 5 s for 160 anchor points, issue 16), its
+//!    own stage time from the report, against the same run without `--sweep`.
 //!
-//! `cargo bench --bench viz`. Weights: `VIZ_BENCH_WEIGHTS`, else the shipped default, else
+//! `cargo bench --bench viz` runs all; `cargo bench --bench viz -- sweep` only the third. Weights: `VIZ_BENCH_WEIGHTS`, else the shipped default, else
 //! random weights of the CPU default config (same cost as trained ones). Targets (issue 6):
 //! ≤ 1.5 s, ≤ 10 MB, ≤ 1 GB on 2 cores. Not a test: it reports, it does not fail on slow machines.
 
@@ -87,8 +90,58 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// Case 3: the latent sweep against the same run without it (median of 3 each).
+fn sweep_case(w: &Path, dir: &Path) {
+    let episode = root().join("recordings/2racks.mcap");
+    let out = dir.join("sweep.rrd");
+    let report = dir.join("sweep.json");
+    let mut stats = Vec::new();
+    for sweep in [false, true] {
+        let mut walls = Vec::new();
+        let mut stage = Vec::new();
+        for _ in 0..3 {
+            let mut args: Vec<&std::ffi::OsStr> = vec![
+                episode.as_os_str(),
+                "--save".as_ref(),
+                out.as_os_str(),
+                "--samples".as_ref(),
+                "16".as_ref(),
+                "--weights".as_ref(),
+                w.as_os_str(),
+                "--report".as_ref(),
+                report.as_os_str(),
+            ];
+            if sweep {
+                args.push("--sweep".as_ref());
+            }
+            walls.push(run_viz(&args).wall_s);
+            let v: serde_json::Value = std::fs::read_to_string(&report)
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .unwrap_or_default();
+            stage.push(v["timing_ms"]["sweep"].as_f64().unwrap_or(0.0));
+            if sweep {
+                let n = v["episodes"][0]["model_points"]["anchor"]
+                    .as_u64()
+                    .unwrap_or(0);
+                if walls.len() == 1 {
+                    println!("sweep: {n} anchor points decoded and judged per run");
+                }
+            }
+        }
+        stats.push((median(walls), median(stage)));
+    }
+    println!(
+        "2racks, K = 16: without --sweep {:.2} s; with --sweep {:.2} s, of which the sweep (decode + oracle) {:.2} s (target < 5 s)",
+        stats[0].0,
+        stats[1].0,
+        stats[1].1 / 1e3
+    );
+}
+
 fn main() {
     let dir = tempfile::tempdir().expect("tempdir");
+    let only_sweep = std::env::args().skip(1).any(|a| a == "sweep");
     let w = weights(dir.path());
     let episode = root().join("recordings/2racks.mcap");
     let out = dir.path().join("out.rrd");
@@ -101,6 +154,10 @@ fn main() {
         cores,
         w.display()
     );
+    if only_sweep {
+        sweep_case(&w, dir.path());
+        return;
+    }
 
     let mut walls = Vec::new();
     let mut rss = Vec::new();
@@ -187,4 +244,5 @@ fn main() {
         separate,
         separate * 1e3 / 50.0
     );
+    sweep_case(&w, dir.path());
 }

@@ -7,8 +7,8 @@
 
 use crate::episode::{Cloud, Observation};
 use crate::geometry::farthest_point::farthest_point_indices;
-use crate::geometry::push_out::{push_out, PushOut};
-use crate::model::gumbel::{gumbel_hard, gumbel_noise};
+use crate::geometry::push_out::{push_out_all, PushOut};
+use crate::model::gumbel::{gumbel_hard, gumbel_noise, one_hot};
 use crate::model::layers::{float_tensor, to_host};
 use crate::model::training::{init_network, load_config, load_network, sibling};
 use crate::model::{ModelConfig, ModelError, TaxPoseD};
@@ -167,6 +167,27 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// The `[B]` Procrustes cross-poses in the world frame, from the centred frame's rotations
+/// (`[B, 3, 3]` row-major) and translations (`[B, 3]`), the centring offset `offset_m` (world
+/// frame, metres) undone.
+fn world_transforms(
+    rot: &[f32],
+    tr: &[f32],
+    batch: usize,
+    offset_m: &Vector3<f64>,
+) -> Vec<Isometry3<f64>> {
+    let to_world = Translation3::from(*offset_m);
+    (0..batch)
+        .map(|r| {
+            let rm = Matrix3::from_row_iterator(rot[r * 9..r * 9 + 9].iter().map(|&v| v as f64));
+            let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&rm));
+            let t = Vector3::new(tr[r * 3] as f64, tr[r * 3 + 1] as f64, tr[r * 3 + 2] as f64);
+            let centred = Isometry3::from_parts(Translation3::from(t), rotation);
+            to_world * centred * to_world.inverse()
+        })
+        .collect()
+}
+
 fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
@@ -260,6 +281,19 @@ impl Predictor {
     /// The burn backend running the model ("flex" on CPU).
     pub fn backend_name(&self) -> &'static str {
         device_name()
+    }
+
+    /// The collision-aware push of each placement (None when the configuration has it off),
+    /// against the full observed clouds.
+    fn push(&self, observation: &Observation, poses: &[Isometry3<f64>]) -> Option<Vec<PushOut>> {
+        self.config.push_out.as_ref().map(|cfg| {
+            push_out_all(
+                &observation.action.points_m,
+                &observation.anchor.points_m,
+                poses,
+                cfg,
+            )
+        })
     }
 
     fn prepare(&self, obs: &Observation) -> Result<Prepared, ModelError> {
@@ -362,27 +396,16 @@ impl Predictor {
         let lat_b = to_host(decoded.latent_anchor);
 
         let c = prep.offset_m;
-        let to_world = Translation3::from(c);
         let dist = |pts: &[Point3<f32>], p: &Point3<f32>| -> Vec<f32> {
             pts.iter().map(|q| (q - p).norm()).collect()
         };
+        let procrustes = world_transforms(&rot, &tr, batch, &prep.offset_m);
+        let pushes = self.push(observation, &procrustes);
         let mut samples = Vec::with_capacity(samples_k);
         for k in 0..samples_k {
             let r = k.min(batch - 1);
-            let rm = Matrix3::from_row_iterator(rot[r * 9..r * 9 + 9].iter().map(|&v| v as f64));
-            let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&rm));
-            let t = Vector3::new(tr[r * 3] as f64, tr[r * 3 + 1] as f64, tr[r * 3 + 2] as f64);
-            let centred = Isometry3::from_parts(Translation3::from(t), rotation);
-            let procrustes = to_world * centred * to_world.inverse();
-            let push = self.config.push_out.as_ref().map(|cfg| {
-                push_out(
-                    &observation.action.points_m,
-                    &observation.anchor.points_m,
-                    &procrustes,
-                    cfg,
-                )
-            });
-            let transform = push.as_ref().map_or(procrustes, |p| p.after);
+            let push = pushes.as_ref().map(|p| p[r]);
+            let transform = push.as_ref().map_or(procrustes[r], |p| p.after);
             let world = |v: &[f32], i: usize| {
                 Point3::new(
                     (v[i * 3] as f64 + c.x) as f32,
@@ -446,6 +469,51 @@ impl Predictor {
                 decode_ms,
             },
         })
+    }
+
+    /// The cross-pose decoded from each chosen latent `(i, j)` (p_A = action point i, p_B =
+    /// anchor point j of the points the model sees, as in [`Prediction`]), with the push
+    /// applied where the configuration has it on: `[L]` `placed_from_observed`, world frame.
+    /// Decoded in batches of `batch` rows (memory grows with it). The TAX-Pose baseline has no
+    /// latent and answers with an error, as does an index out of range.
+    pub fn decode_latents(
+        &self,
+        observation: &Observation,
+        latents: &[(usize, usize)],
+        batch: usize,
+    ) -> Result<Vec<Isometry3<f64>>, ModelError> {
+        if !self.config.variant.has_latent() {
+            return Err(ModelError::BadInput(format!(
+                "the {} variant has no latent to choose",
+                self.config.variant.as_str()
+            )));
+        }
+        let (n, m) = (self.config.points_action, self.config.points_anchor);
+        if let Some((i, j)) = latents.iter().find(|(i, j)| *i >= n || *j >= m) {
+            return Err(ModelError::BadInput(format!(
+                "latent ({i}, {j}) is out of range for {n} action and {m} anchor points"
+            )));
+        }
+        let prep = self.prepare(observation)?;
+        let mut out = Vec::with_capacity(latents.len());
+        for chunk in latents.chunks(batch.max(1)) {
+            let b = chunk.len();
+            let za = one_hot(chunk.iter().map(|l| l.0).collect(), n, &self.device);
+            let zb = one_hot(chunk.iter().map(|l| l.1).collect(), m, &self.device);
+            let decoded = self.model.decode(
+                prep.action.clone().repeat_dim(0, b),
+                prep.anchor.clone().repeat_dim(0, b),
+                Some((&za, &zb)),
+            );
+            let rot = to_host(decoded.transform.rotation);
+            let tr = to_host(decoded.transform.translation);
+            let poses = world_transforms(&rot, &tr, b, &prep.offset_m);
+            match self.push(observation, &poses) {
+                Some(pushes) => out.extend(pushes.iter().map(|p| p.after)),
+                None => out.extend(poses),
+            }
+        }
+        Ok(out)
     }
 
     /// q(z|Y) over a demo (downsampled like an observation), world frame. The TAX-Pose

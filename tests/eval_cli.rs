@@ -175,3 +175,43 @@ fn eval_finds_the_shipped_weights_from_any_directory() {
     assert!(weights.ends_with("assets/taxposed.bpk"), "{weights}");
     assert_eq!(r["models"][0]["variant"], "learned_prior");
 }
+
+#[test]
+fn eval_sweep_adds_its_columns_for_the_learned_prior_only() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let report = tmp.path().join("eval.json");
+    let o = Command::new(bin())
+        .args(["eval", "--racks", "1", "--episodes", "2", "--samples", "2"])
+        .args(["--seed", "4", "--with-uniform-prior", "--sweep", "--quiet"])
+        .arg("--model")
+        .arg(&weights)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = table.lines().collect();
+    assert!(
+        lines[0].ends_with("sweep: prior  uniform  any latent"),
+        "{table}"
+    );
+    assert!(lines[3].ends_with('-'), "uniform row has no sweep: {table}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let sweep = &r["rows"][0]["sweep"];
+    for key in ["success_under_prior", "uniform_share", "best_possible"] {
+        let v = sweep[key].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&v), "{key} = {v}");
+    }
+    // The row is the mean of its episodes.
+    let eps = r["cells"][0]["episodes"].as_array().unwrap();
+    let mean: f64 = eps
+        .iter()
+        .map(|e| e["sweep"]["success_under_prior"].as_f64().unwrap())
+        .sum::<f64>()
+        / eps.len() as f64;
+    assert!((mean - sweep["success_under_prior"].as_f64().unwrap()).abs() < 1e-12);
+    assert!(r["rows"][1].get("sweep").is_none());
+}

@@ -361,3 +361,121 @@ fn connect_without_a_viewer_fails_with_one_line_naming_the_url() {
     assert_eq!(errors.len(), 1, "{err}");
     assert!(errors[0].contains("127.0.0.1:1"), "{err}");
 }
+
+#[test]
+fn sweep_logs_one_verdict_per_point_that_the_report_agrees_with_and_is_deterministic() {
+    let d = tmp();
+    let run = |name: &str| {
+        let out = d.path().join(format!("{name}.rrd"));
+        let report = d.path().join(format!("{name}.json"));
+        let o = viz(&[
+            os(&recording("1rack.mcap")),
+            os("--save"),
+            os(&out),
+            os("--report"),
+            os(&report),
+            os("--samples"),
+            os("2"),
+            os("--seed"),
+            os("3"),
+            os("--sweep"),
+            os("both"),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        (Readback::from_file(&out).unwrap(), read_json(&report))
+    };
+    let (rec, report) = run("a");
+    let ep = &report["episodes"][0];
+    let sweep = &ep["sweep"];
+    let n_b = ep["model_points"]["anchor"].as_u64().unwrap() as usize;
+    let n_a = ep["model_points"]["action"].as_u64().unwrap() as usize;
+    assert_eq!(sweep["mode"], "both");
+    let points = sweep["anchor"]["points"].as_array().unwrap();
+    assert_eq!(points.len(), n_b);
+    assert_eq!(sweep["action"]["points"].as_array().unwrap().len(), n_a);
+
+    // The recording: one outcome per anchor point, at the model's anchor points, the same
+    // outcomes as the report.
+    let outcomes = rec.strings(paths::SWEEP_ANCHOR, "Sweep:outcome");
+    assert_eq!(outcomes.len(), 1, "one row per episode");
+    let outcomes = &outcomes[0].1;
+    assert_eq!(outcomes.len(), n_b);
+    for (o, p) in outcomes.iter().zip(points) {
+        assert_eq!(o, p["outcome"].as_str().unwrap());
+    }
+    let prior = rec.f32s(paths::PRIOR_ANCHOR, "Prior:probability")[0]
+        .1
+        .clone();
+    let swept_prior = rec.f32s(paths::SWEEP_ANCHOR, "Sweep:prior")[0].1.clone();
+    assert_eq!(prior, swept_prior, "the sweep sits on the prior's points");
+    assert_eq!(
+        rec.positions(paths::SWEEP_ANCHOR)[0].1,
+        rec.positions(paths::PRIOR_ANCHOR)[0].1
+    );
+    assert_eq!(
+        rec.strings(paths::SWEEP_ACTION, "Sweep:outcome")[0].1.len(),
+        n_a
+    );
+    // The report's figures follow from its points and the prior.
+    let success: Vec<bool> = points.iter().map(|p| p["outcome"] == "hangs").collect();
+    let under: f64 = prior
+        .iter()
+        .zip(&success)
+        .filter(|(_, s)| **s)
+        .map(|(&p, _)| f64::from(p))
+        .sum();
+    if let Some(u) = sweep["anchor"]["success_under_prior"].as_f64() {
+        assert!((u - under).abs() < 1e-6, "{u} vs {under}");
+        let best = if success.iter().any(|&s| s) { 1.0 } else { 0.0 };
+        assert_eq!(sweep["anchor"]["best_possible"].as_f64(), Some(best));
+    }
+    let verdict = sweep["verdict"].as_str().unwrap();
+    assert!(
+        ["decoder:", "prior:", "fine:"]
+            .iter()
+            .any(|p| verdict.starts_with(p)),
+        "{verdict}"
+    );
+    let summary = rec.strings(paths::METRIC_SWEEP, "TextDocument:text");
+    assert!(
+        summary
+            .iter()
+            .any(|(_, t)| t.iter().any(|s| s.contains(verdict))),
+        "the sweep's text shows the verdict"
+    );
+
+    // The same seed gives the same sweep, in the recording and in the report.
+    let (rec_b, report_b) = run("b");
+    assert_eq!(
+        rec.strings(paths::SWEEP_ANCHOR, "Sweep:outcome"),
+        rec_b.strings(paths::SWEEP_ANCHOR, "Sweep:outcome")
+    );
+    let strip = |mut v: Value| {
+        v["wall_ms"] = Value::Null;
+        v
+    };
+    assert_eq!(
+        strip(sweep.clone()),
+        strip(report_b["episodes"][0]["sweep"].clone())
+    );
+}
+
+#[test]
+fn without_sweep_the_report_has_none_and_the_recording_no_sweep_entities() {
+    let d = tmp();
+    let out = d.path().join("o.rrd");
+    let report = d.path().join("o.json");
+    let o = viz(&[
+        os(&recording("1rack.mcap")),
+        os("--save"),
+        os(&out),
+        os("--report"),
+        os(&report),
+        os("--samples"),
+        os("1"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read_json(&report)["episodes"][0].get("sweep").is_none());
+    let rec = Readback::from_file(&out).unwrap();
+    assert!(!rec.entities().iter().any(|e| e.starts_with(paths::SWEEP)));
+}

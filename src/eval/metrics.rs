@@ -80,6 +80,22 @@ pub struct EpisodeScore {
     /// p(z_B|X) mass per rack, in the order of `racks`; None for a model without a prior
     /// (TAX-Pose).
     pub prior_mass: Option<Vec<f64>>,
+    /// The latent sweep's figures (`eval --sweep`, learned-prior models only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<SweepScore>,
+}
+
+/// The latent sweep of one episode (p_B over every anchor point the model sees, p_A at the
+/// mode of p(z_A|X); see `viz::sweep`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepScore {
+    /// `Σ_j p(z_B = j | X) · success(j)`: what sampling p_B from the learned prior gives.
+    pub success_under_prior: f64,
+    /// The share of anchor points whose decode succeeds: what a uniform prior over p_B gives
+    /// with the same decoder and p_A.
+    pub uniform_share: f64,
+    /// 1 when some latent hangs the mug, else 0.
+    pub best_possible: f64,
 }
 
 impl EpisodeScore {
@@ -228,6 +244,9 @@ pub struct Summary {
     /// Mean over episodes of the prior's anchor mass on each rack, racks sorted by name (None
     /// for TAX-Pose).
     pub prior_mass_per_rack: Option<Vec<f64>>,
+    /// Means of the latent sweep's figures over the episodes (`eval --sweep`); None without.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<SweepScore>,
 }
 
 impl Summary {
@@ -266,8 +285,21 @@ impl Summary {
             translation_error_m_median: median(&trans),
             coverage: episodes.iter().map(EpisodeScore::coverage).sum::<f64>() / n,
             prior_mass_per_rack,
+            sweep: mean_sweep(episodes),
         }
     }
+}
+
+/// The mean sweep figures, where every episode has them.
+fn mean_sweep(episodes: &[EpisodeScore]) -> Option<SweepScore> {
+    let all: Option<Vec<SweepScore>> = episodes.iter().map(|e| e.sweep).collect();
+    let all = all.filter(|v| !v.is_empty())?;
+    let m = |f: fn(&SweepScore) -> f64| mean(&all.iter().map(f).collect::<Vec<_>>());
+    Some(SweepScore {
+        success_under_prior: m(|s| s.success_under_prior),
+        uniform_share: m(|s| s.uniform_share),
+        best_possible: m(|s| s.best_possible),
+    })
 }
 
 /// Mean; NaN for an empty slice.
@@ -363,6 +395,7 @@ mod tests {
                 sample(false, "rack0/peg0", 1.0), // near rack0 but failed: does not cover it
             ],
             prior_mass: Some(vec![0.2, 0.3, 0.5]),
+            sweep: None,
         };
         assert!(!e.first_success());
         assert!(e.any_success());
@@ -380,6 +413,7 @@ mod tests {
                 sample(true, "rack1/peg0", 4.0),
             ],
             prior_mass: Some(vec![0.4, 0.6]),
+            sweep: None,
         };
         let b = EpisodeScore {
             name: "b".into(),
@@ -389,6 +423,7 @@ mod tests {
                 sample(true, "rack0/peg0", 1.0),
             ],
             prior_mass: Some(vec![0.8, 0.2]),
+            sweep: None,
         };
         let c = EpisodeScore {
             name: "c".into(),
@@ -398,6 +433,7 @@ mod tests {
                 sample(false, "rack1/peg0", 9.0),
             ],
             prior_mass: Some(vec![0.5, 0.5]),
+            sweep: None,
         };
         let s = Summary::new("m", 2, &[a, b, c]);
         assert_eq!((s.episodes, s.samples, s.racks), (3, 2, 2));
@@ -418,6 +454,7 @@ mod tests {
             racks: vec!["rack0".into()],
             samples: vec![sample(true, "rack0/peg0", 1.0)],
             prior_mass: None,
+            sweep: None,
         };
         assert_eq!(Summary::new("tax-pose", 1, &[e]).prior_mass_per_rack, None);
         let empty = Summary::new("m", 1, &[]);

@@ -103,6 +103,7 @@ mod tests {
                 translation_error_m: Some(0.01),
             }],
             prior_mass: Some(vec![0.5, 0.5]),
+            sweep: None,
         };
         let row = Summary::new("m", 2, std::slice::from_ref(&ep));
         let report = EvalReport {

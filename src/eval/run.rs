@@ -15,11 +15,13 @@ use nalgebra::Isometry3;
 use crate::episode::Episode;
 use crate::eval::metrics::{
     mass_per_rack, rack_regions_from_meshes, racks_of, EpisodeScore, SampleScore, Summary,
+    SweepScore,
 };
 use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
 use crate::infer::Predictor;
 use crate::model::{ModelError, Variant};
 use crate::sim::{episode_with_pose, MugPose, Oracle, SimError, Split};
+use crate::viz::sweep::{decode_sweep, SweepMode};
 
 /// Errors of an evaluation.
 #[derive(Debug, thiserror::Error)]
@@ -67,6 +69,9 @@ pub struct EvalOptions {
     pub threads: usize,
     /// Print one line per finished (model, racks) cell to stderr.
     pub verbose: bool,
+    /// Also run the latent sweep on every scene for the learned-prior models (N_B decodes per
+    /// scene: slow).
+    pub sweep: bool,
 }
 
 /// One model to evaluate.
@@ -173,6 +178,27 @@ fn parallel_map<T: Send, E: Send>(
 struct Predicted {
     transforms: Vec<Isometry3<f64>>,
     prior_mass: Option<Vec<f64>>,
+    /// The sweep's `[N_B]` placements with p(z_B|X) `[N_B]` (`--sweep`, learned prior only).
+    sweep: Option<(Vec<Isometry3<f64>>, Vec<f32>)>,
+}
+
+/// The sweep's figures from its placements, judged by `oracle`.
+fn score_sweep(oracle: &Oracle, placements: &[Isometry3<f64>], prior: &[f32]) -> SweepScore {
+    let success: Vec<bool> = placements
+        .iter()
+        .map(|t| t.to_homogeneous().iter().all(|v| v.is_finite()) && oracle.check(t).success)
+        .collect();
+    let works = success.iter().filter(|&&s| s).count();
+    SweepScore {
+        success_under_prior: prior
+            .iter()
+            .zip(&success)
+            .filter(|(_, s)| **s)
+            .map(|(&p, _)| f64::from(p))
+            .sum(),
+        uniform_share: works as f64 / success.len().max(1) as f64,
+        best_possible: if works > 0 { 1.0 } else { 0.0 },
+    }
 }
 
 /// Evaluates every model on the same test scenes; one [`Summary`] row per (model, racks).
@@ -214,9 +240,21 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                     let regions = rack_regions_from_meshes(&ep.meshes.anchor);
                     mass_per_rack(&p.anchor_points_m, &p.prior_anchor, &regions, &rack_names)
                 });
+                let sweep = if opts.sweep && m.predictor.config().variant == Variant::LearnedPrior {
+                    let sw = decode_sweep(&m.predictor, &ep.observation, &p, SweepMode::Anchor)
+                        .map_err(|source| EvalError::Predict {
+                            model: m.label.clone(),
+                            episode: ep.name.clone(),
+                            source,
+                        })?;
+                    Some((sw.anchor_placements, p.prior_anchor.clone()))
+                } else {
+                    None
+                };
                 per_scene.push(Predicted {
                     transforms: p.samples.iter().map(|s| s.transform).collect(),
                     prior_mass,
+                    sweep,
                 });
             }
             predicted.push(per_scene);
@@ -262,6 +300,10 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                         racks: rack_names.clone(),
                         samples,
                         prior_mass: p.prior_mass.clone(),
+                        sweep: p
+                            .sweep
+                            .as_ref()
+                            .map(|(placements, prior)| score_sweep(&oracle, placements, prior)),
                     }
                 })
                 .collect())
@@ -273,8 +315,14 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                 .collect();
             let row = Summary::new(&m.label, racks, &episodes);
             if opts.verbose {
+                let sweep = row.sweep.map_or_else(String::new, |s| {
+                    format!(
+                        ", sweep: {:.3} under the prior, {:.3} uniform, any latent {:.2}",
+                        s.success_under_prior, s.uniform_share, s.best_possible
+                    )
+                });
                 eprintln!(
-                    "{}: {racks} racks, {} episodes: place {:.2}, best of {} {:.2}, coverage {:.2} ({:.0} s so far)",
+                    "{}: {racks} racks, {} episodes: place {:.2}, best of {} {:.2}, coverage {:.2}{sweep} ({:.0} s so far)",
                     m.label,
                     episodes.len(),
                     row.place_success,

@@ -6,9 +6,13 @@ use crate::eval::metrics::Summary;
 ///
 /// Columns: model, racks, episodes, K, place success (first sample), best of K, mean ε_R (°) and
 /// ε_t (m) of the first sample to its closest target, mode coverage over K samples, and the
-/// prior's mean anchor mass per rack (`-` for TAX-Pose, which has no prior).
+/// prior's mean anchor mass per rack (`-` for TAX-Pose, which has no prior). Where some row has
+/// the latent sweep (`eval --sweep`), three more: the mean success under the learned prior, under
+/// a uniform prior (same decoder and p_A), and the share of episodes where some latent works
+/// (`-` for rows without it).
 pub fn format_table(rows: &[Summary]) -> String {
-    let header = [
+    let with_sweep = rows.iter().any(|r| r.sweep.is_some());
+    let mut header = vec![
         "model",
         "racks",
         "episodes",
@@ -20,7 +24,10 @@ pub fn format_table(rows: &[Summary]) -> String {
         "coverage",
         "prior mass per rack",
     ];
-    let mut cells: Vec<[String; 10]> = Vec::with_capacity(rows.len());
+    if with_sweep {
+        header.extend(["sweep: prior", "uniform", "any latent"]);
+    }
+    let mut cells: Vec<Vec<String>> = Vec::with_capacity(rows.len());
     for r in rows {
         let mass = match &r.prior_mass_per_rack {
             Some(m) => m
@@ -30,7 +37,7 @@ pub fn format_table(rows: &[Summary]) -> String {
                 .join("/"),
             None => "-".into(),
         };
-        cells.push([
+        let mut row = vec![
             r.model.clone(),
             r.racks.to_string(),
             r.episodes.to_string(),
@@ -41,7 +48,18 @@ pub fn format_table(rows: &[Summary]) -> String {
             format_finite(r.translation_error_m_mean, 3),
             format!("{:.2}", r.coverage),
             mass,
-        ]);
+        ];
+        if with_sweep {
+            match &r.sweep {
+                Some(sw) => row.extend([
+                    format!("{:.3}", sw.success_under_prior),
+                    format!("{:.3}", sw.uniform_share),
+                    format!("{:.2}", sw.best_possible),
+                ]),
+                None => row.extend(["-".into(), "-".into(), "-".into()]),
+            }
+        }
+        cells.push(row);
     }
     let mut widths: Vec<usize> = header.iter().map(|h| h.len()).collect();
     for row in &cells {
@@ -65,7 +83,7 @@ pub fn format_table(rows: &[Summary]) -> String {
             .trim_end()
             .to_string()
     };
-    let mut out = line(header.to_vec());
+    let mut out = line(header.clone());
     out.push('\n');
     out.push_str(&"-".repeat(widths.iter().sum::<usize>() + 2 * (widths.len() - 1)));
     out.push('\n');
@@ -102,6 +120,7 @@ mod tests {
             translation_error_m_median: 0.01,
             coverage: 0.97,
             prior_mass_per_rack: mass,
+            sweep: None,
         }
     }
 
@@ -124,6 +143,25 @@ mod tests {
         let end = lines[0].find("place@1").unwrap() + "place@1".len();
         assert_eq!(&lines[2][end - 4..end], "0.86");
         assert_eq!(&lines[3][end - 4..end], "0.86");
+    }
+
+    #[test]
+    fn sweep_columns_appear_only_with_a_sweep() {
+        assert!(!format_table(&[row("m", None)]).contains("sweep"));
+        let mut with = row("TAX-PoseD (learned prior)", Some(vec![0.5, 0.5]));
+        with.sweep = Some(crate::eval::metrics::SweepScore {
+            success_under_prior: 0.125,
+            uniform_share: 0.031,
+            best_possible: 0.8,
+        });
+        let t = format_table(&[with, row("TAX-Pose", None)]);
+        let lines: Vec<&str> = t.lines().collect();
+        assert!(
+            lines[0].ends_with("sweep: prior  uniform  any latent"),
+            "{t}"
+        );
+        assert!(lines[2].ends_with("0.125    0.031        0.80"), "{t}");
+        assert!(lines[3].ends_with("-        -           -"), "{t}");
     }
 
     #[test]

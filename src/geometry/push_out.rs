@@ -19,6 +19,7 @@
 use crate::model::config::PushOutConfig;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 /// What the push did to one placement.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -54,39 +55,88 @@ pub fn rank_by_push_score(pushes: &[PushOut]) -> Vec<usize> {
     order
 }
 
-/// Anchor points hashed into cubic cells of the clearance's size, for radius queries.
-struct Grid<'a> {
-    cell_m: f64,
-    cells: HashMap<(i64, i64, i64), Vec<u32>>,
-    points: &'a [Point3<f32>],
+/// FxHash-style mixing for the three cell coordinates: the std SipHash was most of the push's
+/// time (27 lookups per point per pass). Deterministic; the keys come from our own grid, so
+/// hash flooding is not a concern.
+#[derive(Clone, Copy, Default)]
+struct CellHasher(u64);
+
+impl Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
 }
 
-impl<'a> Grid<'a> {
-    fn key(&self, p: &Point3<f64>) -> (i64, i64, i64) {
+type Cell = (i64, i64, i64);
+
+/// The observed anchor cloud hashed into cubic cells of the clearance's size, for radius
+/// queries: built once per observation and shared by the K placements (world frame, metres).
+/// The points of a cell are stored together, in their input order, so every query visits the
+/// same points in the same order as a scan of the input would: the result does not depend on
+/// how the grid is laid out.
+pub struct AnchorGrid {
+    cell_m: f64,
+    /// Cell → the range of `points` it holds.
+    cells: HashMap<Cell, (u32, u32), BuildHasherDefault<CellHasher>>,
+    /// The anchor points grouped by cell, `[N_B]`, world frame, metres.
+    points: Vec<Point3<f64>>,
+}
+
+impl AnchorGrid {
+    fn key(cell_m: f64, p: &Point3<f64>) -> Cell {
         // `as` saturates on huge or non-finite values: never a panic.
         (
-            (p.x / self.cell_m).floor() as i64,
-            (p.y / self.cell_m).floor() as i64,
-            (p.z / self.cell_m).floor() as i64,
+            (p.x / cell_m).floor() as i64,
+            (p.y / cell_m).floor() as i64,
+            (p.z / cell_m).floor() as i64,
         )
     }
 
-    fn new(points: &'a [Point3<f32>], cell_m: f64) -> Self {
-        let mut g = Self {
-            cell_m,
-            cells: HashMap::new(),
-            points,
-        };
-        for (i, p) in points.iter().enumerate() {
-            let k = g.key(&p.cast::<f64>());
-            g.cells.entry(k).or_default().push(i as u32);
+    /// The grid of `anchor_m` (world frame, metres) for queries of radius `clearance_m`.
+    pub fn new(anchor_m: &[Point3<f32>], clearance_m: f64) -> Self {
+        let cell_m = clearance_m;
+        let mut by_cell: HashMap<Cell, Vec<u32>, BuildHasherDefault<CellHasher>> =
+            HashMap::default();
+        let mut order: Vec<Cell> = Vec::new();
+        for (i, p) in anchor_m.iter().enumerate() {
+            let k = Self::key(cell_m, &p.cast::<f64>());
+            by_cell
+                .entry(k)
+                .or_insert_with(|| {
+                    order.push(k);
+                    Vec::new()
+                })
+                .push(i as u32);
         }
-        g
+        let mut cells = HashMap::default();
+        let mut points = Vec::with_capacity(anchor_m.len());
+        for k in order {
+            let ids = &by_cell[&k];
+            let start = points.len() as u32;
+            points.extend(ids.iter().map(|&i| anchor_m[i as usize].cast::<f64>()));
+            cells.insert(k, (start, points.len() as u32));
+        }
+        Self {
+            cell_m,
+            cells,
+            points,
+        }
     }
 
-    /// Calls `f(d, q)` for every anchor point q within one cell size of `p` (distance d).
-    fn within(&self, p: &Point3<f64>, mut f: impl FnMut(f64, Point3<f64>)) {
-        let (x, y, z) = self.key(p);
+    /// Calls `f(d, q)` for every anchor point q closer than the clearance to `p` (distance d).
+    fn within(&self, p: &Point3<f64>, mut f: impl FnMut(f64, &Point3<f64>)) {
+        let (x, y, z) = Self::key(self.cell_m, p);
         for dx in -1..=1i64 {
             for dy in -1..=1i64 {
                 for dz in -1..=1i64 {
@@ -95,11 +145,10 @@ impl<'a> Grid<'a> {
                         y.saturating_add(dy),
                         z.saturating_add(dz),
                     );
-                    let Some(ids) = self.cells.get(&k) else {
+                    let Some(&(start, end)) = self.cells.get(&k) else {
                         continue;
                     };
-                    for &i in ids {
-                        let q = self.points[i as usize].cast::<f64>();
+                    for q in &self.points[start as usize..end as usize] {
                         let d = (p - q).norm();
                         if d < self.cell_m {
                             f(d, q);
@@ -115,7 +164,7 @@ impl<'a> Grid<'a> {
 /// push direction `Σ w u / Σ w` (w = c − d) over the pairs closer than c (length ≤ 1), and the
 /// largest shortfall `c − d`.
 fn contacts(
-    grid: &Grid,
+    grid: &AnchorGrid,
     placed: &[Point3<f64>],
     offset: &Vector3<f64>,
     c: f64,
@@ -149,14 +198,64 @@ pub fn push_out(
     placed_from_observed: &Isometry3<f64>,
     config: &PushOutConfig,
 ) -> PushOut {
-    let c = config.clearance_m;
-    let grid = Grid::new(anchor_m, c);
+    let grid = AnchorGrid::new(anchor_m, config.clearance_m);
+    push_out_in(&grid, action_m, placed_from_observed, config)
+}
+
+/// [`push_out`] for each of `placements_from_observed`, with one grid for all of them, the
+/// placements split over the available cores. The result is the same as calling [`push_out`]
+/// on each in turn, bit for bit (each placement is computed alone, in the same order of
+/// operations).
+pub fn push_out_all(
+    action_m: &[Point3<f32>],
+    anchor_m: &[Point3<f32>],
+    placements_from_observed: &[Isometry3<f64>],
+    config: &PushOutConfig,
+) -> Vec<PushOut> {
+    let grid = AnchorGrid::new(anchor_m, config.clearance_m);
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .clamp(1, placements_from_observed.len().max(1));
+    let per = placements_from_observed.len().div_ceil(threads).max(1);
+    let grid = &grid;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = placements_from_observed
+            .chunks(per)
+            .map(|chunk| {
+                scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|t| push_out_in(grid, action_m, t, config))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| match h.join() {
+                Ok(v) => v,
+                // The push has no panicking path; re-raise if one ever appears.
+                Err(payload) => std::panic::resume_unwind(payload),
+            })
+            .collect()
+    })
+}
+
+/// [`push_out`] against a prebuilt grid of the anchor cloud (its clearance is the grid's).
+pub fn push_out_in(
+    grid: &AnchorGrid,
+    action_m: &[Point3<f32>],
+    placed_from_observed: &Isometry3<f64>,
+    config: &PushOutConfig,
+) -> PushOut {
+    let c = grid.cell_m;
     let placed: Vec<Point3<f64>> = action_m
         .iter()
         .map(|p| placed_from_observed * p.cast::<f64>())
         .collect();
     let mut offset = Vector3::zeros();
-    let (d0, mut dir, mut shortfall) = contacts(&grid, &placed, &offset, c);
+    let (d0, mut dir, mut shortfall) = contacts(grid, &placed, &offset, c);
     let mut d_now = d0;
     let mut iterations = 0;
     while iterations < config.iterations && shortfall > 0.0 {
@@ -165,7 +264,7 @@ pub fn push_out(
         }
         offset += dir * shortfall.min(config.max_step_m);
         iterations += 1;
-        (d_now, dir, shortfall) = contacts(&grid, &placed, &offset, c);
+        (d_now, dir, shortfall) = contacts(grid, &placed, &offset, c);
     }
     PushOut {
         before: *placed_from_observed,
@@ -253,6 +352,64 @@ mod tests {
         );
         assert!(clear.score_m() > sunk.score_m());
         assert_eq!(rank_by_push_score(&[sunk, clear, sunk]), vec![1, 0, 2]);
+    }
+
+    #[test]
+    fn the_grid_finds_exactly_the_points_within_the_clearance() {
+        let anchor: Vec<Point3<f32>> = (0..400)
+            .map(|i| {
+                let t = i as f32 * 0.37;
+                Point3::new(
+                    0.03 * t.sin(),
+                    0.03 * (1.3 * t).cos(),
+                    0.0005 * i as f32 % 0.04,
+                )
+            })
+            .collect();
+        let grid = AnchorGrid::new(&anchor, 0.006);
+        let mut hits = 0;
+        for q in [
+            Point3::new(0.0, 0.0, 0.01),
+            Point3::new(0.02, -0.01, 0.03),
+            Point3::new(-0.029, 0.0, 0.0),
+            Point3::new(0.0, 0.03, 0.0),
+        ] {
+            let mut found = Vec::new();
+            grid.within(&q, |d, _| found.push(d));
+            let mut brute: Vec<f64> = anchor
+                .iter()
+                .map(|a| (q - a.cast::<f64>()).norm())
+                .filter(|&d| d < 0.006)
+                .collect();
+            found.sort_by(f64::total_cmp);
+            brute.sort_by(f64::total_cmp);
+            assert_eq!(found, brute);
+            hits += brute.len();
+        }
+        assert!(hits > 0, "the queries must meet some points");
+    }
+
+    #[test]
+    fn pushing_all_at_once_equals_pushing_each() {
+        let anchor = plane(0.0, 0.003, 10);
+        let action = plane(0.002, 0.003, 3);
+        let cfg = PushOutConfig::default();
+        let poses: Vec<Isometry3<f64>> = (0..7)
+            .map(|i| {
+                Isometry3::new(
+                    Vector3::new(0.001 * i as f64, 0.0, -0.004 + 0.001 * i as f64),
+                    Vector3::new(0.05 * i as f64, 0.0, 0.1),
+                )
+            })
+            .collect();
+        let all = push_out_all(&action, &anchor, &poses, &cfg);
+        let each: Vec<PushOut> = poses
+            .iter()
+            .map(|t| push_out(&action, &anchor, t, &cfg))
+            .collect();
+        assert_eq!(all, each);
+        assert!(all.iter().any(|p| p.iterations > 0));
+        assert!(push_out_all(&action, &anchor, &[], &cfg).is_empty());
     }
 
     #[test]

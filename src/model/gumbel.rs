@@ -56,6 +56,19 @@ pub fn gumbel_hard(logits: Tensor<2>, noise: Vec<f32>, tau: f64) -> GumbelDraw {
     GumbelDraw { selection, index }
 }
 
+/// A fixed draw: row r selects `index[r]` of `n` points, `[B, n]` exactly one-hot and without
+/// gradient (decoding chosen latents, e.g. the latent sweep). Indices must be `< n`.
+pub fn one_hot(index: Vec<usize>, n: usize, device: &Device) -> GumbelDraw {
+    let mut hard = vec![0.0f32; index.len() * n];
+    for (r, &j) in index.iter().enumerate() {
+        hard[r * n + j] = 1.0;
+    }
+    GumbelDraw {
+        selection: float_tensor(hard, [index.len(), n], device),
+        index,
+    }
+}
+
 /// The selected point `Σᵢ sᵢ xᵢ`: `selection` `[B, N]`, `points` `[B, N, 3]` → `[B, 1, 3]`.
 /// With a one-hot selection the value is exactly the selected point.
 pub fn select_point(selection: Tensor<2>, points: Tensor<3>) -> Tensor<3> {

@@ -5,6 +5,7 @@
 //! placed action centroid (target transform applied to the centroid of X_A) is nearest, and
 //! p(z_B|X) is summed per target. Points are in the world frame, metres.
 
+use super::sweep::SweepAnalysis;
 use crate::episode::Episode;
 use crate::geometry::pose_error::{closest, PoseError};
 use crate::infer::Prediction;
@@ -51,6 +52,8 @@ pub struct EpisodeAnalysis {
     pub action_entropy: Option<f64>,
     /// Shannon entropy of p(z_B|X), nats.
     pub anchor_entropy: Option<f64>,
+    /// The latent sweep (`viz --sweep`), where one ran; set by the caller after [`Self::new`].
+    pub sweep: Option<SweepAnalysis>,
 }
 
 impl EpisodeAnalysis {
@@ -81,6 +84,7 @@ impl EpisodeAnalysis {
             samples_per_target,
             action_entropy: entropy(&prediction.prior_action),
             anchor_entropy: entropy(&prediction.prior_anchor),
+            sweep: None,
         }
     }
 

@@ -1,10 +1,10 @@
 //! The layout embedded in every recording, so it opens ready to read:
 //!
 //! ```text
-//! ┌ scene + prior p(z|X) ┬ sample k (distance | weights tabs) ┬ prior mass │ samples/target ┐
+//! ┌ scene + prior p(z|X) ┬ [latent sweep] ┬ sample k (distance | weights tabs) ┬ prior mass │ samples/target ┐
 //! ├ all K placements ────┴─ q(z|Y) (demos only) ──────────────┼ ε_R, ε_t per sample ─────────┤
 //! │                                                           │ success per sample           │
-//! └───────────────────────────────────────────────────────────┴ summary (text) ──────────────┘
+//! └───────────────────────────────────────────────────────────┴ summary (text) [| sweep] ────┘
 //! ```
 //!
 //! The time panel starts on the `sample` timeline, paused at sample 0. The Rust blueprint API
@@ -24,6 +24,8 @@ pub struct LayoutSpec {
     pub samples: usize,
     /// Some episode has a demo, so q(z|Y) gets a view.
     pub has_demo: bool,
+    /// The run has a latent sweep (`--sweep`): its map sits beside the prior.
+    pub sweep: bool,
 }
 
 /// The blueprint for a run.
@@ -79,10 +81,24 @@ pub fn blueprint(spec: &LayoutSpec) -> Blueprint {
                 .into(),
         );
     }
-    let scenes = Vertical::new([
-        Horizontal::new([scene.into(), per_sample.into()]).into(),
-        Horizontal::new(bottom).into(),
-    ]);
+    let mut top = vec![scene.into()];
+    if spec.sweep {
+        // The same origin and nearly the same contents' bounds as the prior view (the anchor
+        // points, the action cloud, the targets and a legend column at the same place), so the
+        // viewer's fit gives the two the same camera.
+        top.push(
+            Spatial3DView::new("latent sweep: outcome of decoding from each p_B")
+                .with_origin(paths::WORLD)
+                .with_contents([
+                    format!("+ {}/**", paths::SWEEP),
+                    format!("+ {}", paths::OBSERVATION_ACTION),
+                    format!("+ {}/**", paths::TARGETS),
+                ])
+                .into(),
+        );
+    }
+    top.push(per_sample.into());
+    let scenes = Vertical::new([Horizontal::new(top).into(), Horizontal::new(bottom).into()]);
 
     let metrics = Vertical::new([
         Horizontal::new([
@@ -100,9 +116,21 @@ pub fn blueprint(spec: &LayoutSpec) -> Blueprint {
         TimeSeriesView::new("per sample: success (1) / failure (0)")
             .with_origin(paths::METRIC_SUCCESS)
             .into(),
-        TextDocumentView::new("summary")
-            .with_origin(paths::METRIC_SUMMARY)
-            .into(),
+        if spec.sweep {
+            Tabs::new([
+                TextDocumentView::new("summary")
+                    .with_origin(paths::METRIC_SUMMARY)
+                    .into(),
+                TextDocumentView::new("latent sweep")
+                    .with_origin(paths::METRIC_SWEEP)
+                    .into(),
+            ])
+            .into()
+        } else {
+            TextDocumentView::new("summary")
+                .with_origin(paths::METRIC_SUMMARY)
+                .into()
+        },
     ])
     .with_row_shares([1.0, 1.0, 0.6, 2.6]);
 

@@ -166,6 +166,32 @@ pub const SUCCESS: Rgb = [40, 200, 80];
 pub const FAILURE: Rgb = [230, 40, 40];
 /// Placement colour where no oracle judged it.
 pub const UNKNOWN: Rgb = [170, 170, 170];
+/// Latent-sweep outcome colours, in the order of [`SWEEP_OUTCOMES`].
+pub const SWEEP_COLORS: [Rgb; 6] = [
+    SUCCESS,
+    FAILURE,
+    [255, 150, 30],
+    [150, 80, 230],
+    [235, 215, 40],
+    UNKNOWN,
+];
+/// The outcome classes of the latent sweep (`SweptPoint::outcome`), in legend order.
+pub const SWEEP_OUTCOMES: [&str; 6] = [
+    "hangs",
+    "collision",
+    "fell",
+    "missed_peg",
+    "wrong_orientation",
+    "unjudged",
+];
+
+/// The colour of a sweep outcome class (grey for any class not in [`SWEEP_OUTCOMES`]).
+pub fn sweep_color(outcome: &str) -> Rgb {
+    SWEEP_OUTCOMES
+        .iter()
+        .position(|o| *o == outcome)
+        .map_or(UNKNOWN, |i| SWEEP_COLORS[i])
+}
 /// Observed clouds (neutral, so the heatmaps read against them).
 pub const OBSERVED_ACTION: Rgb = [200, 160, 110];
 /// Observed anchor.

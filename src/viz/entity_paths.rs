@@ -40,6 +40,21 @@ pub const PLACEMENTS: &str = "world/placements";
 /// Root of the ground-truth placements, `world/targets/{name}` (X_A moved by each target).
 pub const TARGETS: &str = "world/targets";
 
+/// Root of the latent sweep (`--sweep`).
+pub const SWEEP: &str = "world/sweep";
+/// The anchor points coloured by the outcome of decoding from each as p_B (p_A fixed).
+pub const SWEEP_ANCHOR: &str = "world/sweep/anchor";
+/// The action points coloured by the outcome of decoding from each as p_A (`--sweep both`).
+pub const SWEEP_ACTION: &str = "world/sweep/action";
+/// The latent points held fixed in the sweep.
+pub const SWEEP_FIXED: &str = "world/sweep/fixed_latent";
+/// The sweep's colour key (labelled points beside the scene).
+pub const SWEEP_LEGEND: &str = "world/sweep/legend";
+/// The sweep's figures and one-line verdict (markdown).
+pub const METRIC_SWEEP: &str = "metrics/sweep";
+/// Archetype name of the per-point sweep values.
+pub const SWEEP_ARCHETYPE: &str = "Sweep";
+
 /// Root of the metrics (bar charts, series, text).
 pub const METRICS: &str = "metrics";
 /// `BarChart`: p(z_B|X) mass per target, bars in target order.
@@ -246,6 +261,20 @@ pub const TABLE: &[(&str, &str)] = &[
     (
         "world/targets/{name}",
         "ground-truth placements (X_A moved by each target)",
+    ),
+    (
+        SWEEP_ANCHOR,
+        "`--sweep`: anchor points coloured by the outcome of decoding from each as p_B (p_A fixed at the mode of p(z_A|X)); `Sweep:outcome`, `Sweep:success`, `Sweep:reason`, `Sweep:closest_target`, `Sweep:translation_error_m`, `Sweep:rotation_error_deg`, `Sweep:prior` per point",
+    ),
+    (
+        SWEEP_ACTION,
+        "`--sweep both`: action points coloured by the outcome of decoding from each as p_A (p_B fixed at its mode); same values",
+    ),
+    (SWEEP_FIXED, "`--sweep`: the latent points held fixed"),
+    (SWEEP_LEGEND, "`--sweep`: colour key of the outcomes, with counts"),
+    (
+        METRIC_SWEEP,
+        "`--sweep`: markdown: success under the prior, best possible, mass on success per target, verdict",
     ),
     (METRIC_PRIOR_MASS, "bar chart: prior mass per target"),
     (

@@ -27,8 +27,8 @@ pub const PRIOR_DECADES: f32 = 3.0;
 pub const WEIGHT_DECADES: f32 = 2.0;
 
 const RADIUS_CLOUD_M: f32 = 0.0015;
-const RADIUS_HEAT_M: f32 = 0.0025;
-const RADIUS_LATENT_M: f32 = 0.009;
+pub(super) const RADIUS_HEAT_M: f32 = 0.0025;
+pub(super) const RADIUS_LATENT_M: f32 = 0.009;
 const RADIUS_PLACEMENT_M: f32 = 0.0018;
 
 /// Errors while logging. Logging only fails where the recording stream does.
@@ -71,6 +71,9 @@ pub fn log_episode(
     log_targets(rec, episode)?;
     log_all_placements(rec, episode, prediction, analysis)?;
     log_bar_charts(rec, analysis)?;
+    if let Some(sweep) = &analysis.sweep {
+        super::log_sweep::log_sweep(rec, episode, prediction, sweep)?;
+    }
     rec.log(
         paths::METRIC_SUMMARY,
         &rerun::TextDocument::from_markdown(summary::markdown(episode, prediction, analysis)),
@@ -125,7 +128,7 @@ fn check_shapes(prediction: &Prediction, analysis: &EpisodeAnalysis) -> Result<(
     Ok(())
 }
 
-fn positions(points: &[Point3<f32>]) -> Vec<[f32; 3]> {
+pub(super) fn positions(points: &[Point3<f32>]) -> Vec<[f32; 3]> {
     points.iter().map(|p| [p.x, p.y, p.z]).collect()
 }
 
@@ -140,7 +143,7 @@ fn f32_values(
     )
 }
 
-fn colors(c: impl IntoIterator<Item = Rgb>) -> Vec<rerun::Color> {
+pub(super) fn colors(c: impl IntoIterator<Item = Rgb>) -> Vec<rerun::Color> {
     c.into_iter()
         .map(|[r, g, b]| rerun::Color::from_rgb(r, g, b))
         .collect()

@@ -5,17 +5,21 @@
 //! ```text
 //! Episode + Prediction + oracle verdicts ─► EpisodeAnalysis ─► log_episode (recording)
 //!                                                          └─► EpisodeReport (JSON)
+//! (--sweep) decode_sweep ─► judge_sweep ─► SweepAnalysis ─┘ (EpisodeAnalysis::sweep)
 //! ```
 
 pub mod analysis;
 pub mod blueprint;
 pub mod colormap;
 pub mod entity_paths;
+pub mod judge;
 pub mod log;
+mod log_sweep;
 pub mod output;
 pub mod readback;
 pub mod report;
 pub mod summary;
+pub mod sweep;
 
 #[cfg(test)]
 mod tests;

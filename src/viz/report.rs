@@ -1,9 +1,11 @@
 //! The JSON report (`--report out.json`, contracts §2): everything a script needs to judge a run
 //! without opening the recording. Fields that need ground truth are `null` where the episode has
 //! none. Extensions beyond §2 (kept additive): `model_points`, per-episode `timing_ms`, the
-//! top-level `errors` list of skipped inputs, and `model_load`/`oracle` in the timings.
+//! top-level `errors` list of skipped inputs, `model_load`/`oracle`/`sweep` in the timings,
+//! `samples[].push`, and the per-episode `sweep` object of `--sweep`.
 
 use super::analysis::EpisodeAnalysis;
+use super::sweep::{SweepAnalysis, SweptSide};
 use crate::episode::Episode;
 use crate::infer::Prediction;
 use nalgebra::Isometry3;
@@ -79,6 +81,138 @@ pub struct EpisodeReport {
     pub coverage: Option<Coverage>,
     /// Per-stage time for this episode, milliseconds.
     pub timing_ms: Timing,
+    /// The latent sweep (`--sweep`); omitted without it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<SweepReport>,
+}
+
+/// The latent sweep of one episode (`viz --sweep`).
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepReport {
+    /// `anchor` or `both`.
+    pub mode: &'static str,
+    /// The one-line verdict: `decoder: …`, `prior: …`, `fine: …` or `not judged: …`.
+    pub verdict: String,
+    /// p_A held fixed while p_B sweeps.
+    pub fixed_action: FixedLatent,
+    /// p_B swept over every anchor point the model sees.
+    pub anchor: SweptSideReport,
+    /// p_B held fixed while p_A sweeps (`both` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fixed_anchor: Option<FixedLatent>,
+    /// p_A swept over every action point (`both` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub action: Option<SweptSideReport>,
+    /// Decoder + oracle wall time of the sweep, milliseconds.
+    pub wall_ms: f64,
+}
+
+/// A latent point held fixed in the sweep.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct FixedLatent {
+    /// Index into the model's points of that object.
+    pub index: usize,
+    /// Its prior probability p(z|X).
+    pub probability: f64,
+    /// The point, world frame, metres.
+    pub point: [f32; 3],
+}
+
+/// The figures of one swept side. The ones that need the oracle are `null` where it did not run.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweptSideReport {
+    /// `Σ_j p(z = j | X) · success(j)`.
+    pub success_under_prior: Option<f64>,
+    /// `max_j success(j)`: 1 when some latent hangs the mug.
+    pub best_possible: Option<f64>,
+    /// Latents whose placement hangs the mug.
+    pub successes: usize,
+    /// Names of the targets some latent hangs the mug on.
+    pub targets_reachable: Vec<String>,
+    /// The prior's mass on the latents that hang the mug on each target (`null` without targets).
+    pub prior_mass_on_success: Option<Vec<TargetMass>>,
+    /// One entry per swept point, in the model's point order.
+    pub points: Vec<SweptPointReport>,
+}
+
+/// The outcome of decoding from one swept point.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweptPointReport {
+    /// Index into the model's points.
+    pub index: usize,
+    /// `hangs`, the failure's name, or `unjudged`.
+    pub outcome: String,
+    /// Nearest target's name.
+    pub closest_target: Option<String>,
+    /// Distance to the nearest target (ε_t), metres.
+    pub translation_error_m: Option<f64>,
+    /// ε_R to it, degrees.
+    pub rotation_error_deg: Option<f64>,
+}
+
+impl SweptSideReport {
+    fn new(episode: &Episode, side: &SweptSide) -> Self {
+        let name = |t: usize| episode.targets[t].name.clone();
+        Self {
+            success_under_prior: side.success_under_prior,
+            best_possible: side.best_possible,
+            successes: side.successes(),
+            targets_reachable: side.targets_reachable.iter().map(|&t| name(t)).collect(),
+            prior_mass_on_success: (!episode.targets.is_empty()
+                && side.success_under_prior.is_some())
+            .then(|| {
+                side.prior_mass_on_success
+                    .iter()
+                    .enumerate()
+                    .map(|(t, &mass)| TargetMass {
+                        target: name(t),
+                        mass,
+                    })
+                    .collect()
+            }),
+            points: side
+                .points
+                .iter()
+                .enumerate()
+                .map(|(index, p)| SweptPointReport {
+                    index,
+                    outcome: p.outcome().to_owned(),
+                    closest_target: p.closest.map(|(t, _)| name(t)),
+                    translation_error_m: p.closest.map(|(_, e)| e.translation_m),
+                    rotation_error_deg: p.closest.map(|(_, e)| e.rotation_deg),
+                })
+                .collect(),
+        }
+    }
+}
+
+impl SweepReport {
+    /// The report of `sweep` (of `prediction` on `episode`).
+    pub fn new(episode: &Episode, prediction: &Prediction, sweep: &SweepAnalysis) -> Self {
+        let point = |pts: &[nalgebra::Point3<f32>], i: usize| {
+            pts.get(i).map_or([f32::NAN; 3], |p| p.coords.into())
+        };
+        Self {
+            mode: sweep.mode.as_str(),
+            verdict: sweep.verdict_line(),
+            fixed_action: FixedLatent {
+                index: sweep.fixed_action.0,
+                probability: sweep.fixed_action.1,
+                point: point(&prediction.action_points_m, sweep.fixed_action.0),
+            },
+            anchor: SweptSideReport::new(episode, &sweep.anchor),
+            fixed_anchor: sweep.fixed_anchor.map(|(index, probability)| FixedLatent {
+                index,
+                probability,
+                point: point(&prediction.anchor_points_m, index),
+            }),
+            action: sweep
+                .action
+                .as_ref()
+                .map(|a| SweptSideReport::new(episode, a)),
+            wall_ms: sweep.wall_ms,
+        }
+    }
 }
 
 /// Summary of p(z|X).
@@ -175,6 +309,8 @@ pub struct Timing {
     pub decode: f64,
     /// Physics oracle over the K placements.
     pub oracle: f64,
+    /// The latent sweep, decoder + oracle (`--sweep`; 0 without it).
+    pub sweep: f64,
     /// Logging into the recording.
     pub log: f64,
     /// Wall time (per episode: the sum of its stages; run: from start to the file renamed).
@@ -190,6 +326,7 @@ impl Timing {
         self.prior += o.prior;
         self.decode += o.decode;
         self.oracle += o.oracle;
+        self.sweep += o.sweep;
         self.log += o.log;
         self.total += o.total;
     }
@@ -269,6 +406,10 @@ impl EpisodeReport {
                 targets_total: episode.targets.len(),
             }),
             timing_ms: timing,
+            sweep: analysis
+                .sweep
+                .as_ref()
+                .map(|sw| SweepReport::new(episode, prediction, sw)),
         }
     }
 }

@@ -5,6 +5,7 @@
 use super::analysis::{EpisodeAnalysis, SampleAnalysis};
 use super::colormap::LogScale;
 use super::log::PRIOR_DECADES;
+use super::sweep::{SweepAnalysis, SweptSide};
 use crate::episode::Episode;
 use crate::geometry::push_out::{rank_by_push_score, PushOut};
 use crate::infer::Prediction;
@@ -88,6 +89,9 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
         let ok = judged.iter().filter(|v| v.success).count();
         let _ = writeln!(s, "**{ok} of {} placements succeed**\n", judged.len());
     }
+    if let Some(sweep) = &analysis.sweep {
+        let _ = writeln!(s, "**latent sweep: {}**\n", sweep.verdict_line());
+    }
     for (i, sa) in analysis.samples.iter().enumerate() {
         let _ = writeln!(s, "- {}", sample_line(i, episode, sa));
     }
@@ -129,6 +133,74 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
         "- distance features ‖p − p_A‖, ‖p − p_B‖: turbo, red at the latent point, blue at the farthest point\n\
          - Procrustes weights: viridis, log scale over 2 decades below the largest weight\n\
          - placements: green success, red failure, grey not judged; in *all placements* each is coloured like the target it lands nearest"
+    );
+    s
+}
+
+fn side_lines(s: &mut String, episode: &Episode, what: &str, side: &SweptSide) {
+    let n = side.points.len();
+    match (side.success_under_prior, side.best_possible) {
+        (Some(under), Some(best)) => {
+            let _ = writeln!(
+                s,
+                "- {what}: {} of {n} latents hang the mug; success under the prior {under:.3}; best possible {best:.0}",
+                side.successes()
+            );
+        }
+        _ => {
+            let _ = writeln!(s, "- {what}: {n} latents decoded, not judged (no meshes)");
+        }
+    }
+    if !episode.targets.is_empty() && side.success_under_prior.is_some() {
+        let per: Vec<String> = episode
+            .targets
+            .iter()
+            .enumerate()
+            .map(|(t, target)| {
+                let reach = if side.targets_reachable.contains(&t) {
+                    "reachable"
+                } else {
+                    "no latent reaches it"
+                };
+                format!(
+                    "{} {:.3} ({reach})",
+                    target.name, side.prior_mass_on_success[t]
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "  - prior mass on working latents per target: {}",
+            per.join(", ")
+        );
+    }
+}
+
+/// The markdown of the latent sweep (`metrics/sweep`): what was fixed, the figures per swept
+/// side, the verdict and how to read the map.
+pub fn sweep_markdown(episode: &Episode, sweep: &SweepAnalysis) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "## latent sweep ({})\n", sweep.mode.as_str());
+    let _ = writeln!(s, "**{}**\n", sweep.verdict_line());
+    let _ = writeln!(
+        s,
+        "p_A fixed at action point {} (the mode of p(z_A|X), {:.3}); p_B swept over every anchor point the model sees.\n",
+        sweep.fixed_action.0, sweep.fixed_action.1
+    );
+    side_lines(&mut s, episode, "p_B sweep", &sweep.anchor);
+    if let (Some((j, pj)), Some(action)) = (sweep.fixed_anchor, &sweep.action) {
+        let _ = writeln!(
+            s,
+            "\np_B fixed at anchor point {j} (the mode of p(z_B|X), {pj:.3}); p_A swept over every action point.\n"
+        );
+        side_lines(&mut s, episode, "p_A sweep", action);
+    }
+    let _ = writeln!(
+        s,
+        "\ncolours: green hangs, red collision, orange fell, purple missed_peg, yellow wrong_orientation, grey not judged. \
+         Where the prior's bright points lie on green, sampling works; bright points on other colours are the prior's fault; \
+         no green at all is the decoder's. Decoded and judged in {:.0} ms.",
+        sweep.wall_ms
     );
     s
 }

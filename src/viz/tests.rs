@@ -293,6 +293,7 @@ fn save_is_atomic_and_reads_back() {
     rec.send_blueprint(&super::LayoutSpec {
         samples: 4,
         has_demo: false,
+        sweep: false,
     })
     .unwrap();
     assert!(!target.exists(), "target must not appear before finish");

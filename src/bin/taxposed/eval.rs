@@ -47,6 +47,12 @@ pub struct EvalArgs {
     /// push off (same weights): the "(no push)" ablation rows.
     #[arg(long)]
     pub without_push: bool,
+    /// Also run the latent sweep (p_B over every anchor point, p_A at the mode of p(z_A|X)) on
+    /// every scene for the learned-prior models, and add its means to the table: success under
+    /// the learned prior, under a uniform prior with the same decoder, and whether any latent
+    /// works. N_B decodes per scene: about 12× the time of K = 16.
+    #[arg(long)]
+    pub sweep: bool,
     /// No per-cell progress lines.
     #[arg(long)]
     pub quiet: bool,
@@ -88,6 +94,7 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         seed: args.seed,
         threads: args.threads,
         verbose: !args.quiet,
+        sweep: args.sweep,
     };
     let report = evaluate(&models, &opts)?;
     print!("{}", format_table(&report.rows));

@@ -6,6 +6,7 @@ use anyhow::{bail, Result};
 use clap::Parser;
 use std::path::PathBuf;
 use taxposed::viz::output::DEFAULT_CONNECT_URL;
+use taxposed::viz::sweep::SweepMode;
 use taxposed::viz::Output;
 
 /// Run the TAX-PoseD model on episodes and write a Rerun recording of what it believes:
@@ -17,6 +18,7 @@ use taxposed::viz::Output;
     after_help = "Examples:\n  viz recordings/2racks.mcap --save out.rrd\n  \
 viz recordings/*.mcap --save all.rrd --report report.json\n  \
 viz --action mug.ply --anchor rack.ply --save out.rrd\n  \
+viz recordings/2racks.mcap --sweep --save sweep.rrd   # prior or decoder?\n  \
 viz episode.mcap --stdout | rerun -\n  \
 viz episode.mcap --connect            # a viewer already running (`rerun`)"
 )]
@@ -80,6 +82,12 @@ pub struct Args {
     /// Anchor cloud topic in .mcap episodes.
     #[arg(long, value_name = "TOPIC", default_value = "/anchor/points")]
     pub anchor_topic: String,
+
+    /// Latent sweep: decode a placement from every anchor point as p_B (p_A fixed at the mode
+    /// of p(z_A|X)) and judge each, to tell a prior failure from a decoder failure. `both`
+    /// also sweeps p_A over the action points with p_B at its mode.
+    #[arg(long, value_name = "WHAT", num_args = 0..=1, default_missing_value = "anchor", value_parser = ["anchor", "both"])]
+    pub sweep: Option<String>,
 }
 
 /// One input of the run.
@@ -134,6 +142,8 @@ pub struct Config {
     pub report: Option<PathBuf>,
     /// Episode reading options.
     pub read: ReadConfig,
+    /// The latent sweep, if asked for.
+    pub sweep: Option<SweepMode>,
 }
 
 /// How episode files are read (`--at`, `--action-topic`, `--anchor-topic`).
@@ -179,7 +189,13 @@ impl Args {
         } else {
             Output::Spawn
         };
+        let sweep = match self.sweep.as_deref().map(str::parse::<SweepMode>) {
+            None => None,
+            Some(Ok(m)) => Some(m),
+            Some(Err(e)) => bail!("--sweep: {e}"),
+        };
         Ok(Config {
+            sweep,
             inputs,
             output,
             samples: self.samples,
@@ -241,5 +257,16 @@ mod tests {
         let c = parse(&["e.mcap", "--at", "2.5", "--samples", "4", "--seed", "9"]).unwrap();
         assert_eq!((c.read.at_s, c.samples, c.seed), (Some(2.5), 4, 9));
         assert_eq!(c.read.action_topic, "/action/points");
+        assert_eq!(c.sweep, None);
+        let sweep = |a: &[&str]| parse(a).map(|c| c.sweep);
+        assert_eq!(
+            sweep(&["e.mcap", "--sweep"]).unwrap(),
+            Some(SweepMode::Anchor)
+        );
+        assert_eq!(
+            sweep(&["e.mcap", "--sweep", "both"]).unwrap(),
+            Some(SweepMode::Both)
+        );
+        assert!(sweep(&["e.mcap", "--sweep", "action"]).is_err());
     }
 }

@@ -43,7 +43,11 @@ fn run() -> Result<ExitCode> {
 
     let wrote_any = !result.episodes.is_empty();
     if wrote_any {
-        recording.send_blueprint(&pipeline::layout(config.samples, result.has_demo))?;
+        recording.send_blueprint(&pipeline::layout(
+            config.samples,
+            result.has_demo,
+            config.sweep.is_some(),
+        ))?;
         if let Some(path) = recording.finish()? {
             eprintln!(
                 "viz: wrote {} ({} episodes)",

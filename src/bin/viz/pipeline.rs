@@ -12,6 +12,7 @@ use std::time::Instant;
 use taxposed::episode::Episode;
 use taxposed::infer::Prediction;
 use taxposed::viz::report::{EpisodeReport, InputError, Timing};
+use taxposed::viz::sweep::{LatentSweep, SweepAnalysis, SweepVerdicts};
 use taxposed::viz::{log_episode, EpisodeAnalysis, LayoutSpec, Recording, Verdict};
 
 /// What the model stage produces for one episode.
@@ -22,6 +23,10 @@ pub struct Predicted {
     pub verdicts: Vec<Option<Verdict>>,
     /// Oracle wall time, ms.
     pub oracle_ms: f64,
+    /// The latent sweep's placements (`--sweep`), decoded by the model stage.
+    pub sweep: Option<LatentSweep>,
+    /// The oracle's verdicts on them, filled by `judge`.
+    pub sweep_verdicts: SweepVerdicts,
 }
 
 /// The stages, supplied by the caller (the real readers and model, or fakes in tests).
@@ -120,11 +125,19 @@ pub fn run(
                 for mut item in log_rx {
                     stages.judge(&item.episode, &mut item.predicted);
                     let t = Instant::now();
-                    let analysis = EpisodeAnalysis::new(
+                    let mut analysis = EpisodeAnalysis::new(
                         &item.episode,
                         &item.predicted.prediction,
                         &item.predicted.verdicts,
                     );
+                    analysis.sweep = item.predicted.sweep.as_ref().map(|sw| {
+                        SweepAnalysis::new(
+                            &item.episode,
+                            &item.predicted.prediction,
+                            sw,
+                            &item.predicted.sweep_verdicts,
+                        )
+                    });
                     if let Err(e) = log_episode(
                         stream,
                         logged,
@@ -150,10 +163,12 @@ pub fn run(
                         prior: pt.prior_ms,
                         decode: pt.decode_ms,
                         oracle: item.predicted.oracle_ms,
+                        sweep: analysis.sweep.as_ref().map_or(0.0, |sw| sw.wall_ms),
                         log: ms(t),
                         total: 0.0,
                     };
-                    et.total = et.load + et.prepare + et.prior + et.decode + et.oracle + et.log;
+                    et.total =
+                        et.load + et.prepare + et.prior + et.decode + et.oracle + et.sweep + et.log;
                     timing.add(&et);
                     reports.push(EpisodeReport::new(
                         &item.episode,
@@ -216,6 +231,10 @@ pub fn run(
 }
 
 /// The layout for a run with K samples.
-pub fn layout(samples: usize, has_demo: bool) -> LayoutSpec {
-    LayoutSpec { samples, has_demo }
+pub fn layout(samples: usize, has_demo: bool, sweep: bool) -> LayoutSpec {
+    LayoutSpec {
+        samples,
+        has_demo,
+        sweep,
+    }
 }

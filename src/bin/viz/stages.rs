@@ -6,9 +6,10 @@ use anyhow::{bail, Context, Result};
 use std::time::Instant;
 use taxposed::episode::{read_episode, read_ply_pair, Episode, ReadOptions};
 use taxposed::infer::Predictor;
-use taxposed::sim::oracle::{Oracle, Outcome};
+use taxposed::sim::oracle::Oracle;
+use taxposed::viz::judge::judge_all;
 use taxposed::viz::report::ModelInfo;
-use taxposed::viz::Verdict;
+use taxposed::viz::sweep::{decode_sweep, judge_sweep, SweepMode, SweepVerdicts};
 
 /// Readers, model and oracle for one run.
 pub struct RealStages {
@@ -16,6 +17,7 @@ pub struct RealStages {
     read: ReadOptions,
     samples: usize,
     seed: u64,
+    sweep: Option<SweepMode>,
 }
 
 impl RealStages {
@@ -45,6 +47,7 @@ impl RealStages {
             },
             samples: config.samples,
             seed: config.seed,
+            sweep: config.sweep,
         })
     }
 
@@ -61,44 +64,6 @@ impl RealStages {
 
 fn weights_exist(p: &std::path::Path) -> bool {
     p.exists() || p.with_extension("bpk").exists()
-}
-
-/// The oracle's outcome as the recording shows it.
-pub fn verdict(o: &Outcome) -> Verdict {
-    Verdict {
-        success: o.success,
-        failure: o.failure.as_ref().map(|f| f.as_str().to_owned()),
-        reason: o.to_string(),
-    }
-}
-
-/// The oracle on every sample, the samples split over the available cores (each check is
-/// independent and deterministic, so the result does not depend on the split).
-fn judge_all(oracle: &Oracle, samples: &[taxposed::infer::Sample]) -> Vec<Option<Verdict>> {
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-        .clamp(1, samples.len().max(1));
-    let per = samples.len().div_ceil(threads).max(1);
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = samples
-            .chunks(per)
-            .map(|chunk| {
-                let handle = scope.spawn(move || {
-                    chunk
-                        .iter()
-                        .map(|s| Some(verdict(&oracle.check(&s.transform))))
-                        .collect::<Vec<_>>()
-                });
-                (chunk.len(), handle)
-            })
-            .collect();
-        // A check that panicked leaves its samples unjudged rather than shifting the others.
-        handles
-            .into_iter()
-            .flat_map(|(n, h)| h.join().unwrap_or_else(|_| vec![None; n]))
-            .collect()
-    })
 }
 
 impl Stages for RealStages {
@@ -118,10 +83,19 @@ impl Stages for RealStages {
             prediction.posterior =
                 Some(self.predictor.posterior(demo).context("posterior q(z|Y)")?);
         }
+        let sweep = match self.sweep {
+            Some(mode) => Some(
+                decode_sweep(&self.predictor, &episode.observation, &prediction, mode)
+                    .context("latent sweep")?,
+            ),
+            None => None,
+        };
         Ok(Predicted {
             prediction,
             verdicts: Vec::new(),
             oracle_ms: 0.0,
+            sweep,
+            sweep_verdicts: SweepVerdicts::default(),
         })
     }
 
@@ -132,7 +106,12 @@ impl Stages for RealStages {
             Vec::new()
         } else {
             match Oracle::new(&episode.meshes.action, &episode.meshes.anchor) {
-                Ok(oracle) => judge_all(&oracle, &predicted.prediction.samples),
+                Ok(oracle) => {
+                    if let Some(sweep) = &predicted.sweep {
+                        predicted.sweep_verdicts = judge_sweep(&oracle, sweep);
+                    }
+                    judge_all(&oracle, &transforms(&predicted.prediction.samples))
+                }
                 Err(e) => {
                     eprintln!(
                         "viz: warning: {}: no oracle ({e}); placements not judged",
@@ -142,6 +121,11 @@ impl Stages for RealStages {
                 }
             }
         };
-        predicted.oracle_ms = t.elapsed().as_secs_f64() * 1e3;
+        // The sweep's checks are reported as the sweep's time, not the samples'.
+        predicted.oracle_ms = t.elapsed().as_secs_f64() * 1e3 - predicted.sweep_verdicts.oracle_ms;
     }
+}
+
+fn transforms(samples: &[taxposed::infer::Sample]) -> Vec<nalgebra::Isometry3<f64>> {
+    samples.iter().map(|s| s.transform).collect()
 }

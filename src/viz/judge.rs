@@ -1,0 +1,44 @@
+//! The physics oracle's verdicts on placements, as the recording and report show them, with
+//! the checks split over the available cores (each check is independent and deterministic, so
+//! the result does not depend on the split).
+
+use super::analysis::Verdict;
+use crate::sim::oracle::{Oracle, Outcome};
+use nalgebra::Isometry3;
+
+/// The oracle's outcome as the recording shows it.
+pub fn verdict(o: &Outcome) -> Verdict {
+    Verdict {
+        success: o.success,
+        failure: o.failure.as_ref().map(|f| f.as_str().to_owned()),
+        reason: o.to_string(),
+    }
+}
+
+/// The oracle's verdict on each `placed_from_observed` (world frame), in order. A check that
+/// panicked leaves its placements unjudged (`None`) rather than shifting the others.
+pub fn judge_all(oracle: &Oracle, placements: &[Isometry3<f64>]) -> Vec<Option<Verdict>> {
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .clamp(1, placements.len().max(1));
+    let per = placements.len().div_ceil(threads).max(1);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = placements
+            .chunks(per)
+            .map(|chunk| {
+                let handle = scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|t| Some(verdict(&oracle.check(t))))
+                        .collect::<Vec<_>>()
+                });
+                (chunk.len(), handle)
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|(n, h)| h.join().unwrap_or_else(|_| vec![None; n]))
+            .collect()
+    })
+}
