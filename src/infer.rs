@@ -8,6 +8,7 @@
 use crate::episode::{Cloud, Observation};
 use crate::geometry::farthest_point::farthest_point_indices;
 use crate::geometry::push_out::{push_out_all, PushOut};
+use crate::model::config::LatentPick;
 use crate::model::gumbel::{gumbel_hard, gumbel_noise, one_hot};
 use crate::model::layers::{float_tensor, to_host};
 use crate::model::training::{init_network, load_config, load_network, sibling};
@@ -186,6 +187,14 @@ fn world_transforms(
             to_world * centred * to_world.inverse()
         })
         .collect()
+}
+
+/// Index of the largest value (the first of equal ones); `None` for an empty slice.
+fn arg_max(p: &[f32]) -> Option<usize> {
+    p.iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(&a.0)))
+        .map(|(i, _)| i)
 }
 
 fn ms(since: Instant) -> f64 {
@@ -370,12 +379,15 @@ impl Predictor {
         let action = prep.action.clone().repeat_dim(0, batch);
         let anchor = prep.anchor.clone().repeat_dim(0, batch);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let action_mode = self.config.action_latent == Some(LatentPick::Mode);
+        let action_argmax = arg_max(&prior_action);
         let draws = prior.map(|(la, lb)| {
-            let za = gumbel_hard(
-                la.repeat_dim(0, batch),
-                gumbel_noise(&mut rng, batch * n),
-                self.config.gumbel_tau,
-            );
+            // The noise is drawn either way, so p_B's draws do not depend on how p_A is picked.
+            let noise_a = gumbel_noise(&mut rng, batch * n);
+            let za = match action_argmax.filter(|_| action_mode) {
+                Some(i) => one_hot(vec![i; batch], n, &self.device),
+                None => gumbel_hard(la.repeat_dim(0, batch), noise_a, self.config.gumbel_tau),
+            };
             let zb = gumbel_hard(
                 lb.repeat_dim(0, batch),
                 gumbel_noise(&mut rng, batch * m),

@@ -147,6 +147,31 @@ fn prediction_is_deterministic_for_a_seed_and_varies_with_it() {
 }
 
 #[test]
+fn action_latent_mode_fixes_p_a_at_the_argmax_and_keeps_the_p_b_draws() {
+    let obs = model_support::observation(4, 50, 60);
+    let sampled = Predictor::from_config(&ModelConfig::tiny(), 2);
+    let config = ModelConfig {
+        action_latent: Some(taxposed::model::config::LatentPick::Mode),
+        ..ModelConfig::tiny()
+    };
+    let moded = Predictor::from_network(sampled.network().clone(), config);
+    let a = sampled.predict(&obs, 6, 11).unwrap();
+    let b = moded.predict(&obs, 6, 11).unwrap();
+    let argmax = (0..b.prior_action.len())
+        .max_by(|&i, &j| b.prior_action[i].total_cmp(&b.prior_action[j]))
+        .unwrap();
+    assert_eq!(a.prior_action, b.prior_action);
+    for (s, t) in a.samples.iter().zip(&b.samples) {
+        assert_eq!(t.action_index, Some(argmax));
+        assert_eq!(s.anchor_index, t.anchor_index, "p_B draws are the same");
+    }
+    assert!(
+        a.samples.iter().any(|s| s.action_index != Some(argmax)),
+        "sampling p_A does not always pick the mode"
+    );
+}
+
+#[test]
 fn bad_observations_are_errors_not_panics() {
     let p = Predictor::from_config(&ModelConfig::tiny(), 0);
     let mut obs = model_support::observation(5, 40, 40);

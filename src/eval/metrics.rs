@@ -99,6 +99,16 @@ pub struct SweepScore {
 }
 
 impl EpisodeScore {
+    /// The share of the K samples that succeeded (0 without samples).
+    pub fn success_share(&self) -> f64 {
+        let ok = self
+            .samples
+            .iter()
+            .filter(|s| s.success == Some(true))
+            .count();
+        ok as f64 / self.samples.len().max(1) as f64
+    }
+
     /// Whether the first sample succeeded (the paper's one-sample evaluation).
     pub fn first_success(&self) -> bool {
         self.samples.first().and_then(|s| s.success) == Some(true)
@@ -231,6 +241,14 @@ pub struct Summary {
     pub place_success: f64,
     /// Share of episodes where at least one of the K samples succeeded.
     pub best_of_k_success: f64,
+    /// Mean over episodes of the share of the K samples that succeed: the expected place
+    /// success of one draw, with less variance than `place_success` (which uses one draw per
+    /// episode). `None` without episodes, and in reports written before it.
+    #[serde(default)]
+    pub sample_success: Option<f64>,
+    /// Its standard error over the episodes (`None` with fewer than 2).
+    #[serde(default)]
+    pub sample_success_se: Option<f64>,
     /// Mean rotation error of the first sample to its closest target, degrees.
     pub rotation_error_deg_mean: f64,
     /// Median of the same, degrees.
@@ -259,6 +277,7 @@ impl Summary {
             .iter()
             .filter_map(|s| s.translation_error_m)
             .collect();
+        let shares: Vec<f64> = episodes.iter().map(EpisodeScore::success_share).collect();
         let prior_mass_per_rack =
             if !episodes.is_empty() && episodes.iter().all(|e| e.prior_mass.is_some()) {
                 let width = episodes.iter().map(|e| e.racks.len()).max().unwrap_or(0);
@@ -279,6 +298,8 @@ impl Summary {
             samples: episodes.iter().map(|e| e.samples.len()).max().unwrap_or(0),
             place_success: episodes.iter().filter(|e| e.first_success()).count() as f64 / n,
             best_of_k_success: episodes.iter().filter(|e| e.any_success()).count() as f64 / n,
+            sample_success: (!shares.is_empty()).then(|| mean(&shares)),
+            sample_success_se: (shares.len() >= 2).then(|| standard_error(&shares)),
             rotation_error_deg_mean: mean(&rot),
             rotation_error_deg_median: median(&rot),
             translation_error_m_mean: mean(&trans),
@@ -300,6 +321,16 @@ fn mean_sweep(episodes: &[EpisodeScore]) -> Option<SweepScore> {
         uniform_share: m(|s| s.uniform_share),
         best_possible: m(|s| s.best_possible),
     })
+}
+
+/// Standard error of the mean, `sd / √n` with the n − 1 estimator; NaN for fewer than 2 values.
+pub fn standard_error(v: &[f64]) -> f64 {
+    if v.len() < 2 {
+        return f64::NAN;
+    }
+    let m = mean(v);
+    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len() - 1) as f64;
+    (var / v.len() as f64).sqrt()
 }
 
 /// Mean; NaN for an empty slice.
@@ -443,6 +474,9 @@ mod tests {
         assert!((s.rotation_error_deg_median - 10.0).abs() < 1e-12);
         assert!((s.translation_error_m_mean - 0.14).abs() < 1e-12);
         assert!((s.coverage - (1.0 + 0.5 + 0.0) / 3.0).abs() < 1e-12);
+        // Shares 1, 0.5, 0: mean 0.5, sd 0.5, se 0.5 / √3.
+        assert!((s.sample_success.unwrap() - 0.5).abs() < 1e-12);
+        assert!((s.sample_success_se.unwrap() - 0.5 / 3f64.sqrt()).abs() < 1e-12);
         let mass = s.prior_mass_per_rack.unwrap();
         assert!((mass[0] - 1.7 / 3.0).abs() < 1e-12 && (mass[1] - 1.3 / 3.0).abs() < 1e-12);
     }

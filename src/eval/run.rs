@@ -19,6 +19,7 @@ use crate::eval::metrics::{
 };
 use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
 use crate::infer::Predictor;
+use crate::model::config::LatentPick;
 use crate::model::{ModelError, Variant};
 use crate::sim::{episode_with_pose, MugPose, Oracle, SimError, Split};
 use crate::viz::sweep::{decode_sweep, SweepMode};
@@ -117,6 +118,24 @@ impl EvalModel {
             weights: self.weights.clone(),
             weights_sha256: self.weights_sha256.clone(),
             predictor: Predictor::from_network(network, config),
+        })
+    }
+
+    /// For a learned-prior model that samples p_A: the same weights with p_A at the mode of
+    /// p(z_A|X) in every draw (`action_latent: Mode`), p_B still sampled; `None` otherwise.
+    pub fn with_action_mode(&self) -> Option<Self> {
+        let config = self.predictor.config();
+        if config.variant != Variant::LearnedPrior || config.action_latent == Some(LatentPick::Mode)
+        {
+            return None;
+        }
+        let mut config = config.clone();
+        config.action_latent = Some(LatentPick::Mode);
+        Some(Self {
+            label: format!("{} (p_A at mode)", self.label),
+            weights: self.weights.clone(),
+            weights_sha256: self.weights_sha256.clone(),
+            predictor: Predictor::from_network(self.predictor.network().clone(), config),
         })
     }
 

@@ -4,7 +4,8 @@ use crate::eval::metrics::Summary;
 
 /// Formats rows as a fixed-width text table (a header line, a rule, one line per row).
 ///
-/// Columns: model, racks, episodes, K, place success (first sample), best of K, mean ε_R (°) and
+/// Columns: model, racks, episodes, K, place success (first sample), best of K, the mean success
+/// over all K samples with its standard error over episodes, mean ε_R (°) and
 /// ε_t (m) of the first sample to its closest target, mode coverage over K samples, and the
 /// prior's mean anchor mass per rack (`-` for TAX-Pose, which has no prior). Where some row has
 /// the latent sweep (`eval --sweep`), three more: the mean success under the learned prior, under
@@ -19,6 +20,7 @@ pub fn format_table(rows: &[Summary]) -> String {
         "K",
         "place@1",
         "best@K",
+        "mean@K ± se",
         "eps_R deg",
         "eps_t m",
         "coverage",
@@ -44,6 +46,11 @@ pub fn format_table(rows: &[Summary]) -> String {
             r.samples.to_string(),
             format!("{:.2}", r.place_success),
             format!("{:.2}", r.best_of_k_success),
+            match (r.sample_success, r.sample_success_se) {
+                (Some(m), Some(se)) => format!("{m:.3} ± {se:.3}"),
+                (Some(m), None) => format!("{m:.3}"),
+                _ => "-".into(),
+            },
             format_finite(r.rotation_error_deg_mean, 1),
             format_finite(r.translation_error_m_mean, 3),
             format!("{:.2}", r.coverage),
@@ -114,6 +121,8 @@ mod tests {
             samples: 16,
             place_success: 0.86,
             best_of_k_success: 1.0,
+            sample_success: Some(0.5),
+            sample_success_se: Some(0.0625),
             rotation_error_deg_mean: 7.25,
             rotation_error_deg_median: 5.0,
             translation_error_m_mean: 0.0153,

@@ -145,6 +145,20 @@ pub struct ModelConfig {
     /// paper's dual flow); `None`: yes. `Some(false)`: the action pairs only, as in the
     /// equivariant yardstick (most points of a multi-rack anchor correspond to no mug point).
     pub anchor_flow: Option<bool>,
+    /// How inference picks p_A; `None`: [`LatentPick::Sample`] (the paper). An inference
+    /// setting only: training is unchanged.
+    pub action_latent: Option<LatentPick>,
+}
+
+/// How inference picks a latent point from p(z|X).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LatentPick {
+    /// A hard Gumbel sample per draw (the paper).
+    Sample,
+    /// The arg-max of p(z|X), the same for every draw. Measured with `eval --sweep` on the
+    /// shipped model (2 racks, 20 scenes): p_B sampled with p_A at its mode succeeds 0.25 of
+    /// the time, against 0.10 for the first sample with both sampled.
+    Mode,
 }
 
 impl ModelConfig {
@@ -183,6 +197,7 @@ impl ModelConfig {
             pose_loss: None,
             push_out: None,
             anchor_flow: None,
+            action_latent: None,
         }
     }
 
@@ -236,6 +251,7 @@ impl ModelConfig {
             pose_loss: None,
             push_out: None,
             anchor_flow: None,
+            action_latent: None,
         }
     }
 
@@ -264,6 +280,7 @@ impl ModelConfig {
             pose_loss: None,
             push_out: None,
             anchor_flow: None,
+            action_latent: None,
         }
     }
 
@@ -288,7 +305,7 @@ impl ModelConfig {
 
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
-    /// `anchor_flow`), which change the loss, the Procrustes pairs or the inference
+    /// `anchor_flow`, `action_latent`), which change the loss, the Procrustes pairs or the inference
     /// post-processing and no tensor's shape or role. Used by `train --init` to fine-tune with
     /// another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
@@ -297,6 +314,7 @@ impl ModelConfig {
         recipe_free.pose_loss = self.pose_loss;
         recipe_free.push_out = self.push_out;
         recipe_free.anchor_flow = self.anchor_flow;
+        recipe_free.action_latent = self.action_latent;
         &recipe_free == self
     }
 

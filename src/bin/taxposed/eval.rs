@@ -47,6 +47,10 @@ pub struct EvalArgs {
     /// push off (same weights): the "(no push)" ablation rows.
     #[arg(long)]
     pub without_push: bool,
+    /// Also evaluate each learned-prior model with p_A at the mode of p(z_A|X) in every draw
+    /// (p_B still sampled; same weights): the "(p_A at mode)" rows.
+    #[arg(long)]
+    pub with_action_mode: bool,
     /// Also run the latent sweep (p_B over every anchor point, p_A at the mode of p(z_A|X)) on
     /// every scene for the learned-prior models, and add its means to the table: success under
     /// the learned prior, under a uniform prior with the same decoder, and whether any latent
@@ -82,7 +86,13 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             Vec::new()
         };
+        let action_mode = if args.with_action_mode {
+            model.with_action_mode()
+        } else {
+            None
+        };
         models.push(model);
+        models.extend(action_mode);
         models.extend(uniform);
         models.extend(ablations);
     }
