@@ -176,6 +176,7 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
                 centred: random(3),
                 distance: cfg.variant.has_latent().then(|| random(1).abs()),
                 points: random(3),
+                rows_identical: false,
             };
             let (xa, xb) = (object(), object());
             let mut optim = AdamConfig::new().init();

@@ -395,9 +395,14 @@ impl Predictor {
             );
             (za, zb)
         });
-        let decoded = self
-            .model
-            .decode(action, anchor, draws.as_ref().map(|(a, b)| (a, b)));
+        // With p_A at the mode every row's action input is the same: embed it once.
+        let shared_action = action_mode && action_argmax.is_some();
+        let decoded = self.model.decode_rows(
+            action,
+            anchor,
+            draws.as_ref().map(|(a, b)| (a, b)),
+            [shared_action, false],
+        );
         let flows_a = to_host(decoded.output.flow_action);
         let flows_b = to_host(decoded.output.flow_anchor);
         let w_a = to_host(decoded.output.weights_action);
@@ -512,10 +517,12 @@ impl Predictor {
             let b = chunk.len();
             let za = one_hot(chunk.iter().map(|l| l.0).collect(), n, &self.device);
             let zb = one_hot(chunk.iter().map(|l| l.1).collect(), m, &self.device);
-            let decoded = self.model.decode(
+            let same = |f: fn(&(usize, usize)) -> usize| chunk.iter().all(|l| f(l) == f(&chunk[0]));
+            let decoded = self.model.decode_rows(
                 prep.action.clone().repeat_dim(0, b),
                 prep.anchor.clone().repeat_dim(0, b),
                 Some((&za, &zb)),
+                [same(|l| l.0), same(|l| l.1)],
             );
             let rot = to_host(decoded.transform.rotation);
             let tr = to_host(decoded.transform.translation);

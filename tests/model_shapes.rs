@@ -52,6 +52,7 @@ fn every_module_has_the_documented_shapes() {
         centred: rand3(b, len, 3, &dev),
         distance: Some(rand3(b, len, 1, &dev).abs()),
         points: rand3(b, len, 3, &dev),
+        rows_identical: false,
     };
     let out = dec.forward(&object(n), &object(m));
     assert_eq!(out.flow_action.dims(), [b, n, 3]);

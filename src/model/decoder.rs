@@ -28,6 +28,10 @@ pub struct ObjectInput {
     pub distance: Option<Tensor<3>>,
     /// `[B, N, 3]` the raw points in the common frame, for correspondences and flows.
     pub points: Tensor<3>,
+    /// Every row of `centred` and `distance` is the same (e.g. a latent sweep with this
+    /// object's latent fixed): the embedding runs on row 0 and is repeated, for the same
+    /// values at 1/B of the cost.
+    pub rows_identical: bool,
 }
 
 /// One object's embedding: features `[B, N, W]`, and for VN its frame `[B, 3, 3]` (scaled
@@ -38,6 +42,17 @@ fn embed(
     scale: f64,
     input: &ObjectInput,
 ) -> (Tensor<3>, Option<Tensor<3>>) {
+    let b = input.centred.dims()[0];
+    if input.rows_identical && b > 1 {
+        let first = ObjectInput {
+            centred: input.centred.clone().narrow(0, 0, 1),
+            distance: input.distance.clone().map(|d| d.narrow(0, 0, 1)),
+            points: input.points.clone().narrow(0, 0, 1),
+            rows_identical: false,
+        };
+        let (e, frame) = embed(dgcnn, vn, scale, &first);
+        return (e.repeat_dim(0, b), frame.map(|f| f.repeat_dim(0, b)));
+    }
     match (dgcnn, vn) {
         (_, Some(v)) => {
             let f = v.forward(

@@ -95,6 +95,19 @@ impl TaxPoseD {
         anchor: Tensor<3>,
         latent: Option<(&GumbelDraw, &GumbelDraw)>,
     ) -> Decoded {
+        self.decode_rows(action, anchor, latent, [false, false])
+    }
+
+    /// [`TaxPoseD::decode`], told which objects have the same input in every row
+    /// (`[action, anchor]`: the same points and the same latent point, as in a latent sweep):
+    /// their embeddings run once and are repeated. The same values as `decode`.
+    pub fn decode_rows(
+        &self,
+        action: Tensor<3>,
+        anchor: Tensor<3>,
+        latent: Option<(&GumbelDraw, &GumbelDraw)>,
+        rows_identical: [bool; 2],
+    ) -> Decoded {
         assert!(
             latent.is_some() || !self.variant.has_latent(),
             "TaxPoseD::decode: the {} variant needs latent draws",
@@ -119,11 +132,13 @@ impl TaxPoseD {
             centred: action.clone() - pa.clone(),
             distance: da.clone(),
             points: action.clone(),
+            rows_identical: rows_identical[0],
         };
         let anchor_in = ObjectInput {
             centred: anchor.clone() - pb.clone(),
             distance: db.clone(),
             points: anchor.clone(),
+            rows_identical: rows_identical[1],
         };
         let output = self.decoder.forward(&action_in, &anchor_in);
         let transform = if self.dual_flow {

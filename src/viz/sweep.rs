@@ -28,8 +28,9 @@ use nalgebra::Isometry3;
 use std::str::FromStr;
 use std::time::Instant;
 
-/// Rows per decoder batch in the sweep (memory grows with it; speed saturates well before).
-pub const SWEEP_BATCH: usize = 32;
+/// Rows per decoder batch in the sweep. Measured on 2racks (192 anchor points, one core free):
+/// 8 and 16 rows 6.3–7.2 s, 32 rows 7.9 s, 64 rows 8.3–8.9 s; smaller batches stay in cache.
+pub const SWEEP_BATCH: usize = 16;
 
 /// `success_under_prior` at or above this share is reported as `fine`.
 pub const FINE_SHARE: f64 = 0.5;
