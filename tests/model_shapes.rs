@@ -165,6 +165,12 @@ fn action_latent_mode_fixes_p_a_at_the_argmax_and_keeps_the_p_b_draws() {
     for (s, t) in a.samples.iter().zip(&b.samples) {
         assert_eq!(t.action_index, Some(argmax));
         assert_eq!(s.anchor_index, t.anchor_index, "p_B draws are the same");
+        // The shared action embedding gives what decoding the latent alone gives.
+        let alone = moded
+            .decode_latents(&obs, &[(argmax, t.anchor_index.unwrap())], 1)
+            .unwrap()[0];
+        let d = alone.inverse() * t.transform;
+        assert!(d.translation.vector.norm() < 1e-5 && d.rotation.angle() < 1e-4);
     }
     assert!(
         a.samples.iter().any(|s| s.action_index != Some(argmax)),
