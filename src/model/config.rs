@@ -203,8 +203,9 @@ impl ModelConfig {
 
     /// The exactly SE(3) bi-equivariant network (`cpu-equi`): Vector Neurons embeddings with
     /// C = 32 channels (the yardstick's), 128 action and 192 anchor points (two racks share the
-    /// anchor budget), width 128, k 16, softplus weights, the mean-distance loss in decimetres
-    /// and the collision-aware push at 6 mm.
+    /// anchor budget), width 128, k 16, softplus weights, the mean-distance loss in decimetres,
+    /// action-only Procrustes and losses (`anchor_flow: false`) and the collision-aware push at
+    /// 6 mm. (The first shipped run used the dual flow: `assets/cpu-equi-dual/taxposed.json`.)
     pub fn cpu_equi() -> Self {
         Self {
             name: "cpu-equi".into(),
@@ -222,6 +223,7 @@ impl ModelConfig {
             }),
             pose_loss: Some(PoseLossForm::MeanDistanceDm),
             push_out: Some(PushOutConfig::default()),
+            anchor_flow: Some(false),
             ..Self::cpu_default()
         }
     }
