@@ -190,7 +190,7 @@ fn world_transforms(
 }
 
 /// Index of the largest value (the first of equal ones); `None` for an empty slice.
-fn arg_max(p: &[f32]) -> Option<usize> {
+pub(crate) fn arg_max(p: &[f32]) -> Option<usize> {
     p.iter()
         .enumerate()
         .max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(&a.0)))

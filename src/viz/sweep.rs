@@ -21,7 +21,7 @@ use super::judge::judge_all;
 use crate::episode::Episode;
 use crate::episode::Observation;
 use crate::geometry::pose_error::{closest, PoseError};
-use crate::infer::{Prediction, Predictor};
+use crate::infer::{arg_max, Prediction, Predictor};
 use crate::model::ModelError;
 use crate::sim::oracle::Oracle;
 use nalgebra::Isometry3;
@@ -82,13 +82,6 @@ pub struct LatentSweep {
     pub action_placements: Vec<Isometry3<f64>>,
     /// Decoder wall time, milliseconds.
     pub decode_ms: f64,
-}
-
-fn arg_max(p: &[f32]) -> Option<usize> {
-    p.iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(&a.0)))
-        .map(|(i, _)| i)
 }
 
 /// Decode the sweep of `mode` for `observation`, whose [`Prediction`] (`prediction`, from the
