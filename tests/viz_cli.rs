@@ -446,10 +446,8 @@ fn sweep_logs_one_verdict_per_point_that_the_report_agrees_with_and_is_determini
 
     // The same seed gives the same sweep, in the recording and in the report.
     let (rec_b, report_b) = run("b");
-    assert_eq!(
-        rec.strings(paths::SWEEP_ANCHOR, "Sweep:outcome"),
-        rec_b.strings(paths::SWEEP_ANCHOR, "Sweep:outcome")
-    );
+    // The whole recording, not only the sweep's entities: no wall time may leak into it.
+    assert_eq!(rec.content(), rec_b.content(), "recordings differ");
     let strip = |mut v: Value| {
         v["wall_ms"] = Value::Null;
         v

@@ -199,8 +199,7 @@ pub fn sweep_markdown(episode: &Episode, sweep: &SweepAnalysis) -> String {
         s,
         "\ncolours: green hangs, red collision, orange fell, purple missed_peg, yellow wrong_orientation, grey not judged. \
          Where the prior's bright points lie on green, sampling works; bright points on other colours are the prior's fault; \
-         no green at all is the decoder's. Decoded and judged in {:.0} ms.",
-        sweep.wall_ms
+         no green at all is the decoder's."
     );
     s
 }
