@@ -264,33 +264,67 @@ fn log_prior(rec: &RecordingStream, prediction: &Prediction) -> Result<(), LogEr
     Ok(())
 }
 
+/// Where a legend column goes: just past the +x side of the bounding box of the model's points
+/// (world frame, metres), spanning its height (at least 5 cm).
+pub(super) struct LegendColumn {
+    /// x of the column.
+    pub x: f32,
+    /// y of the column (the box's low y).
+    pub y: f32,
+    /// z of the column's bottom (the box's low z).
+    pub bottom_z: f32,
+    /// The box's high z.
+    pub top_z: f32,
+    /// The column's height.
+    pub height: f32,
+}
+
+/// The [`LegendColumn`] beside `prediction`'s anchor and action points; `None` without points.
+pub(super) fn legend_column(prediction: &Prediction) -> Option<LegendColumn> {
+    let (mut lo, mut hi) = (
+        Point3::new(f32::MAX, f32::MAX, f32::MAX),
+        Point3::new(f32::MIN, f32::MIN, f32::MIN),
+    );
+    for p in prediction
+        .anchor_points_m
+        .iter()
+        .chain(&prediction.action_points_m)
+    {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    if lo.x > hi.x {
+        return None;
+    }
+    let height = (hi.z - lo.z).max(0.05);
+    Some(LegendColumn {
+        x: hi.x + 0.05 * height.max(0.1),
+        y: lo.y,
+        bottom_z: lo.z,
+        top_z: hi.z,
+        height,
+    })
+}
+
 /// A vertical colour bar beside the anchor's bounding box, with ticks labelled in probability.
 fn log_legend(
     rec: &RecordingStream,
     prediction: &Prediction,
     scale: &LogScale,
 ) -> Result<(), LogError> {
-    let all = prediction
-        .anchor_points_m
-        .iter()
-        .chain(&prediction.action_points_m);
-    let (mut lo, mut hi) = (
-        Point3::new(f32::MAX, f32::MAX, f32::MAX),
-        Point3::new(f32::MIN, f32::MIN, f32::MIN),
-    );
-    for p in all {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    if lo.x > hi.x {
+    let Some(LegendColumn {
+        x,
+        y,
+        bottom_z: lo_z,
+        height,
+        ..
+    }) = legend_column(prediction)
+    else {
         return Ok(());
-    }
-    let height = (hi.z - lo.z).max(0.05);
-    let x = hi.x + 0.05 * height.max(0.1);
-    let y = lo.y;
+    };
     const STEPS: usize = 32;
     let bar: Vec<[f32; 3]> = (0..STEPS)
-        .map(|i| [x, y, lo.z + height * i as f32 / (STEPS - 1) as f32])
+        .map(|i| [x, y, lo_z + height * i as f32 / (STEPS - 1) as f32])
         .collect();
     let bar_colors = (0..STEPS).map(|i| colormap::viridis(i as f32 / (STEPS - 1) as f32));
     rec.log(
@@ -300,7 +334,7 @@ fn log_legend(
             .with_radii([height / STEPS as f32 * 0.6]),
     )?;
     let ticks = [1.0f32, 2.0 / 3.0, 1.0 / 3.0, 0.0];
-    let tick_pos: Vec<[f32; 3]> = ticks.iter().map(|t| [x, y, lo.z + height * t]).collect();
+    let tick_pos: Vec<[f32; 3]> = ticks.iter().map(|t| [x, y, lo_z + height * t]).collect();
     let labels: Vec<String> = ticks
         .iter()
         .map(|&t| {

@@ -4,7 +4,7 @@
 
 use super::colormap::{self, sweep_color, SWEEP_OUTCOMES};
 use super::entity_paths as paths;
-use super::log::{colors, positions, LogError, RADIUS_HEAT_M, RADIUS_LATENT_M};
+use super::log::{colors, legend_column, positions, LogError, RADIUS_HEAT_M, RADIUS_LATENT_M};
 use super::summary::sweep_markdown;
 use super::sweep::{SweepAnalysis, SweptSide};
 use crate::episode::Episode;
@@ -158,23 +158,9 @@ fn log_legend(
     prediction: &Prediction,
     sweep: &SweepAnalysis,
 ) -> Result<(), LogError> {
-    let (mut lo, mut hi) = (
-        Point3::new(f32::MAX, f32::MAX, f32::MAX),
-        Point3::new(f32::MIN, f32::MIN, f32::MIN),
-    );
-    for p in prediction
-        .anchor_points_m
-        .iter()
-        .chain(&prediction.action_points_m)
-    {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    if lo.x > hi.x {
+    let Some(col) = legend_column(prediction) else {
         return Ok(());
-    }
-    let height = (hi.z - lo.z).max(0.05);
-    let x = hi.x + 0.05 * height.max(0.1);
+    };
     let present: Vec<(&str, usize)> = SWEEP_OUTCOMES
         .iter()
         .map(|&o| {
@@ -190,7 +176,13 @@ fn log_legend(
         .collect();
     let rows = present.len().max(1);
     let pos: Vec<[f32; 3]> = (0..present.len())
-        .map(|i| [x, lo.y, hi.z - height * i as f32 / rows as f32])
+        .map(|i| {
+            [
+                col.x,
+                col.y,
+                col.top_z - col.height * i as f32 / rows as f32,
+            ]
+        })
         .collect();
     rec.log(
         paths::SWEEP_LEGEND,
