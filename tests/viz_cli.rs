@@ -477,3 +477,31 @@ fn without_sweep_the_report_has_none_and_the_recording_no_sweep_entities() {
     let rec = Readback::from_file(&out).unwrap();
     assert!(!rec.entities().iter().any(|e| e.starts_with(paths::SWEEP)));
 }
+
+#[test]
+fn the_taxpose_baseline_runs_on_a_demo_episode_and_refuses_a_sweep_in_one_line() {
+    let baseline = root().join("assets/baselines/taxpose-equi.bpk");
+    let d = tmp();
+    let out = d.path().join("o.rrd");
+    let run = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_viz"))
+            .arg(recording("2racks.mcap"))
+            .arg("--save")
+            .arg(&out)
+            .args(["--samples", "2", "--weights"])
+            .arg(&baseline)
+            .args(extra)
+            .output()
+            .expect("run viz")
+    };
+    let o = run(&[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.is_file());
+    std::fs::remove_file(&out).unwrap();
+    let o = run(&["--sweep"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("no latent to sweep"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!out.exists(), "no output on failure");
+}

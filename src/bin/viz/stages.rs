@@ -79,7 +79,9 @@ impl Stages for RealStages {
             .predictor
             .predict(&episode.observation, self.samples, self.seed)
             .context("model")?;
-        if let Some(demo) = &episode.demo {
+        // The TAX-Pose baseline has no q(z|Y): its recording simply has no posterior view data.
+        let has_latent = self.predictor.config().variant.has_latent();
+        if let Some(demo) = episode.demo.as_ref().filter(|_| has_latent) {
             prediction.posterior =
                 Some(self.predictor.posterior(demo).context("posterior q(z|Y)")?);
         }
