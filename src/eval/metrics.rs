@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::episode::{Mesh, Target};
 use crate::geometry::pose_error::closest;
+use crate::ranking::{rank, Plausibility, RANKING};
 
 /// The rack a target belongs to: the part of its name before the first `/`
 /// (`"rack1/peg0"` → `"rack1"`).
@@ -35,6 +36,9 @@ pub struct SampleScore {
     pub rotation_error_deg: Option<f64>,
     /// Translation error to the closest target, metres.
     pub translation_error_m: Option<f64>,
+    /// What the observation alone says about this placement (see [`crate::ranking`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plausibility: Option<Plausibility>,
 }
 
 impl SampleScore {
@@ -56,6 +60,7 @@ impl SampleScore {
             closest_target: nearest.map(|(name, _)| name.to_owned()),
             rotation_error_deg: nearest.map(|(_, e)| e.rotation_deg),
             translation_error_m: nearest.map(|(_, e)| e.translation_m),
+            plausibility: None,
         }
     }
 
@@ -249,6 +254,12 @@ pub struct Summary {
     /// Its standard error over the episodes (`None` with fewer than 2).
     #[serde(default)]
     pub sample_success_se: Option<f64>,
+    /// Share of episodes whose most plausible sample, by the observation-only ranking
+    /// ([`crate::ranking::RANKING`]), succeeded: what a robot that ranks its K samples and
+    /// executes the top one gets. `None` where the samples carry no plausibility (reports
+    /// written before it).
+    #[serde(default)]
+    pub ranked_success: Option<f64>,
     /// Mean rotation error of the first sample to its closest target, degrees.
     pub rotation_error_deg_mean: f64,
     /// Median of the same, degrees.
@@ -300,6 +311,7 @@ impl Summary {
             best_of_k_success: episodes.iter().filter(|e| e.any_success()).count() as f64 / n,
             sample_success: (!shares.is_empty()).then(|| mean(&shares)),
             sample_success_se: (shares.len() >= 2).then(|| standard_error(&shares)),
+            ranked_success: ranked_success(episodes),
             rotation_error_deg_mean: mean(&rot),
             rotation_error_deg_median: median(&rot),
             translation_error_m_mean: mean(&trans),
@@ -309,6 +321,19 @@ impl Summary {
             sweep: mean_sweep(episodes),
         }
     }
+}
+
+/// The share of episodes whose top sample by [`crate::ranking::RANKING`] succeeded, where
+/// every sample of every episode has its plausibility.
+fn ranked_success(episodes: &[EpisodeScore]) -> Option<f64> {
+    let mut hits = 0usize;
+    for e in episodes {
+        let plaus: Option<Vec<Plausibility>> = e.samples.iter().map(|s| s.plausibility).collect();
+        let plaus = plaus.filter(|p| !p.is_empty())?;
+        let top = rank(&plaus, RANKING)[0];
+        hits += usize::from(e.samples[top].success == Some(true));
+    }
+    (!episodes.is_empty()).then(|| hits as f64 / episodes.len() as f64)
 }
 
 /// The mean sweep figures, where every episode has them.
@@ -377,6 +402,7 @@ mod tests {
             closest_target: Some(closest.into()),
             rotation_error_deg: Some(rot),
             translation_error_m: Some(rot / 100.0),
+            plausibility: None,
         }
     }
 
@@ -431,6 +457,47 @@ mod tests {
         assert!(!e.first_success());
         assert!(e.any_success());
         assert!((e.coverage() - 2.0 / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ranked_success_takes_the_most_plausible_sample() {
+        // Larger on every score: first under any ranking but the draw order.
+        let plaus = |pushed_m: f64| Plausibility {
+            fit_residual_m: 0.0,
+            pushed_m,
+            probe_push_m: pushed_m,
+            contact_m: pushed_m,
+            support_share: 0.1,
+            latent_probability: 1.0,
+            agreement: 0.0,
+        };
+        let with = |s: SampleScore, p: f64| SampleScore {
+            plausibility: Some(plaus(p)),
+            ..s
+        };
+        let episode = |samples: Vec<SampleScore>| EpisodeScore {
+            name: "e".into(),
+            racks: vec!["rack0".into()],
+            samples,
+            prior_mass: None,
+            sweep: None,
+        };
+        // The first sample fails; the one the ranking puts first hangs.
+        let a = episode(vec![
+            with(sample(false, "rack0/peg0", 1.0), 0.001),
+            with(sample(true, "rack0/peg0", 1.0), 0.008),
+        ]);
+        let b = episode(vec![
+            with(sample(false, "rack0/peg0", 1.0), 0.008),
+            with(sample(true, "rack0/peg0", 1.0), 0.001),
+        ]);
+        let row = Summary::new("m", 1, &[a.clone(), b]);
+        assert_eq!(row.place_success, 0.0);
+        assert_eq!(row.ranked_success, Some(0.5));
+        // Without plausibility (an old report) there is no ranked figure.
+        let mut old = a;
+        old.samples[1].plausibility = None;
+        assert_eq!(Summary::new("m", 1, &[old]).ranked_success, None);
     }
 
     #[test]

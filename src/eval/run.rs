@@ -21,6 +21,7 @@ use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
 use crate::infer::Predictor;
 use crate::model::config::LatentPick;
 use crate::model::{ModelError, Variant};
+use crate::ranking::{plausibility, Plausibility};
 use crate::sim::{episode_with_pose, MugPose, Oracle, SimError, Split};
 use crate::viz::sweep::{decode_sweep, SweepMode};
 
@@ -196,6 +197,8 @@ fn parallel_map<T: Send, E: Send>(
 /// What one model predicted on one scene.
 struct Predicted {
     transforms: Vec<Isometry3<f64>>,
+    /// `[K]` the observation-only plausibility of each sample.
+    plausibility: Vec<Plausibility>,
     prior_mass: Option<Vec<f64>>,
     /// The sweep's `[N_B]` placements with p(z_B|X) `[N_B]` (`--sweep`, learned prior only).
     sweep: Option<(Vec<Isometry3<f64>>, Vec<f32>)>,
@@ -272,6 +275,7 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                 };
                 per_scene.push(Predicted {
                     transforms: p.samples.iter().map(|s| s.transform).collect(),
+                    plausibility: plausibility(&ep.observation, &p),
                     prior_mass,
                     sweep,
                 });
@@ -296,7 +300,8 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                     let samples = p
                         .transforms
                         .iter()
-                        .map(|t| {
+                        .zip(&p.plausibility)
+                        .map(|(t, plaus)| {
                             if !t.to_homogeneous().iter().all(|v| v.is_finite()) {
                                 return SampleScore::new(
                                     t,
@@ -306,12 +311,15 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                                 );
                             }
                             let outcome = oracle.check(t);
-                            SampleScore::new(
-                                t,
-                                &ep.targets,
-                                Some(outcome.success),
-                                outcome.failure.map(|f| f.as_str().to_string()),
-                            )
+                            SampleScore {
+                                plausibility: Some(*plaus),
+                                ..SampleScore::new(
+                                    t,
+                                    &ep.targets,
+                                    Some(outcome.success),
+                                    outcome.failure.map(|f| f.as_str().to_string()),
+                                )
+                            }
                         })
                         .collect();
                     EpisodeScore {

@@ -6,6 +6,7 @@ use crate::eval::metrics::Summary;
 ///
 /// Columns: model, racks, episodes, K, place success (first sample), best of K, the mean success
 /// over all K samples with its standard error over episodes, mean ε_R (°) and
+/// the success of the sample the observation-only ranking puts first (`ranked@1`), mean ε_R (°) and
 /// ε_t (m) of the first sample to its closest target, mode coverage over K samples, and the
 /// prior's mean anchor mass per rack (`-` for TAX-Pose, which has no prior). Where some row has
 /// the latent sweep (`eval --sweep`), three more: the mean success under the learned prior, under
@@ -21,6 +22,7 @@ pub fn format_table(rows: &[Summary]) -> String {
         "place@1",
         "best@K",
         "mean@K ± se",
+        "ranked@1",
         "eps_R deg",
         "eps_t m",
         "coverage",
@@ -51,6 +53,8 @@ pub fn format_table(rows: &[Summary]) -> String {
                 (Some(m), None) => format!("{m:.3}"),
                 _ => "-".into(),
             },
+            r.ranked_success
+                .map_or_else(|| "-".into(), |v| format!("{v:.2}")),
             format_finite(r.rotation_error_deg_mean, 1),
             format_finite(r.translation_error_m_mean, 3),
             format!("{:.2}", r.coverage),
@@ -123,6 +127,7 @@ mod tests {
             best_of_k_success: 1.0,
             sample_success: Some(0.5),
             sample_success_se: Some(0.0625),
+            ranked_success: Some(0.62),
             rotation_error_deg_mean: 7.25,
             rotation_error_deg_median: 5.0,
             translation_error_m_mean: 0.0153,
@@ -152,6 +157,8 @@ mod tests {
         let end = lines[0].find("place@1").unwrap() + "place@1".len();
         assert_eq!(&lines[2][end - 4..end], "0.86");
         assert_eq!(&lines[3][end - 4..end], "0.86");
+        let end = lines[0].find("ranked@1").unwrap() + "ranked@1".len();
+        assert_eq!(&lines[2][end - 4..end], "0.62");
     }
 
     #[test]

@@ -38,23 +38,6 @@ pub struct PushOut {
     pub iterations: usize,
 }
 
-impl PushOut {
-    /// A plausibility score from the observation alone, metres (higher is better): the
-    /// clearance reached minus the distance pushed. A placement that was clear scores the full
-    /// clearance; one that had to be moved far, or could not be cleared, scores low. Ranks the
-    /// K samples (see [`rank_by_push_score`]).
-    pub fn score_m(&self) -> f64 {
-        self.min_distance_after_m - self.moved_m.norm()
-    }
-}
-
-/// Sample indices ordered by [`PushOut::score_m`], best first (stable for equal scores).
-pub fn rank_by_push_score(pushes: &[PushOut]) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..pushes.len()).collect();
-    order.sort_by(|&a, &b| pushes[b].score_m().total_cmp(&pushes[a].score_m()));
-    order
-}
-
 /// FxHash-style mixing for the three cell coordinates: the std SipHash was most of the push's
 /// time (27 lookups per point per pass). Deterministic; the keys come from our own grid, so
 /// hash flooding is not a concern.
@@ -91,6 +74,23 @@ pub struct AnchorGrid {
     cells: HashMap<Cell, (u32, u32), BuildHasherDefault<CellHasher>>,
     /// The anchor points grouped by cell, `[N_B]`, world frame, metres.
     points: Vec<Point3<f64>>,
+    /// The occupied cells of a grid [`COARSE`] times coarser: a point with no occupied coarse
+    /// cell around it is far from every anchor point, and the push can skip it for a while.
+    coarse: HashMap<Cell, (), BuildHasherDefault<CellHasher>>,
+}
+
+/// How many fine cells make one coarse cell, per axis.
+const COARSE: f64 = 4.0;
+
+/// A lower bound on the distance from `p` to any point outside the 3 × 3 × 3 block of cells of
+/// size `cell_m` around p's cell: at least `cell_m`.
+fn block_cover(cell_m: f64, p: &Point3<f64>) -> f64 {
+    let mut cover = f64::INFINITY;
+    for k in 0..3 {
+        let lo = ((p[k] / cell_m).floor() - 1.0) * cell_m;
+        cover = cover.min(p[k] - lo).min(lo + 3.0 * cell_m - p[k]);
+    }
+    cover.max(0.0)
 }
 
 impl AnchorGrid {
@@ -127,15 +127,39 @@ impl AnchorGrid {
             points.extend(ids.iter().map(|&i| anchor_m[i as usize].cast::<f64>()));
             cells.insert(k, (start, points.len() as u32));
         }
+        let mut coarse = HashMap::default();
+        for p in &points {
+            coarse.insert(Self::key(cell_m * COARSE, p), ());
+        }
         Self {
             cell_m,
             cells,
             points,
+            coarse,
         }
     }
 
-    /// Calls `f(d, q)` for every anchor point q closer than the clearance to `p` (distance d).
-    fn within(&self, p: &Point3<f64>, mut f: impl FnMut(f64, &Point3<f64>)) {
+    /// Whether some anchor point may lie within `cell_m · COARSE` of `p`: false guarantees
+    /// none does closer than [`block_cover`] at the coarse size.
+    fn coarse_near(&self, p: &Point3<f64>) -> bool {
+        let (x, y, z) = Self::key(self.cell_m * COARSE, p);
+        (-1..=1i64).any(|dx| {
+            (-1..=1i64).any(|dy| {
+                (-1..=1i64).any(|dz| {
+                    self.coarse.contains_key(&(
+                        x.saturating_add(dx),
+                        y.saturating_add(dy),
+                        z.saturating_add(dz),
+                    ))
+                })
+            })
+        })
+    }
+
+    /// Calls `f(d, q)` for every anchor point q closer than the clearance to `p` (distance d),
+    /// in input order per cell. Returns a lower bound on p's distance to every anchor point.
+    fn within(&self, p: &Point3<f64>, mut f: impl FnMut(f64, &Point3<f64>)) -> f64 {
+        let mut nearest = block_cover(self.cell_m, p);
         let (x, y, z) = Self::key(self.cell_m, p);
         for dx in -1..=1i64 {
             for dy in -1..=1i64 {
@@ -150,6 +174,7 @@ impl AnchorGrid {
                     };
                     for q in &self.points[start as usize..end as usize] {
                         let d = (p - q).norm();
+                        nearest = nearest.min(d);
                         if d < self.cell_m {
                             f(d, q);
                         }
@@ -157,24 +182,49 @@ impl AnchorGrid {
                 }
             }
         }
+        nearest
     }
 }
+
+/// Per placed point: a lower bound on its distance to the anchor cloud, valid at the offset it
+/// was measured at. A point whose bound, less the distance moved since, is still at least the
+/// clearance has no pair within it and is skipped (exactly: it would contribute nothing).
+#[derive(Clone, Copy)]
+struct Bound {
+    free_m: f64,
+    at: Vector3<f64>,
+}
+
+/// Slack for the triangle inequality in floating point, metres.
+const BOUND_SLACK_M: f64 = 1e-9;
 
 /// One pass over the placed points: the smallest distance (capped at the clearance), the mean
 /// push direction `Σ w u / Σ w` (w = c − d) over the pairs closer than c (length ≤ 1), and the
 /// largest shortfall `c − d`.
+///
+/// `bounds` (one per placed point) skip the points that cannot be within c; the sums visit the
+/// remaining pairs in the same order as a full pass, so the result is bit-identical to one.
 fn contacts(
     grid: &AnchorGrid,
     placed: &[Point3<f64>],
+    bounds: &mut [Bound],
     offset: &Vector3<f64>,
     c: f64,
 ) -> (f64, Vector3<f64>, f64) {
     let mut min_d = c;
     let mut dir = Vector3::zeros();
     let mut total_w = 0.0;
-    for p in placed {
+    for (p, bound) in placed.iter().zip(bounds.iter_mut()) {
+        if bound.free_m - (offset - bound.at).norm() >= c + BOUND_SLACK_M {
+            continue;
+        }
         let p = p + offset;
-        grid.within(&p, |d, q| {
+        bound.at = *offset;
+        if !grid.coarse_near(&p) {
+            bound.free_m = block_cover(grid.cell_m * COARSE, &p);
+            continue;
+        }
+        bound.free_m = grid.within(&p, |d, q| {
             min_d = min_d.min(d);
             if d > 1e-12 {
                 dir += (p - q) * ((c - d) / d);
@@ -255,7 +305,14 @@ pub fn push_out_in(
         .map(|p| placed_from_observed * p.cast::<f64>())
         .collect();
     let mut offset = Vector3::zeros();
-    let (d0, mut dir, mut shortfall) = contacts(grid, &placed, &offset, c);
+    let mut bounds = vec![
+        Bound {
+            free_m: 0.0,
+            at: offset,
+        };
+        placed.len()
+    ];
+    let (d0, mut dir, mut shortfall) = contacts(grid, &placed, &mut bounds, &offset, c);
     let mut d_now = d0;
     let mut iterations = 0;
     while iterations < config.iterations && shortfall > 0.0 {
@@ -264,7 +321,7 @@ pub fn push_out_in(
         }
         offset += dir * shortfall.min(config.max_step_m);
         iterations += 1;
-        (d_now, dir, shortfall) = contacts(grid, &placed, &offset, c);
+        (d_now, dir, shortfall) = contacts(grid, &placed, &mut bounds, &offset, c);
     }
     PushOut {
         before: *placed_from_observed,
@@ -334,27 +391,6 @@ mod tests {
     }
 
     #[test]
-    fn the_score_ranks_clear_placements_first() {
-        let anchor = plane(0.0, 0.003, 10);
-        let action = plane(0.002, 0.003, 3);
-        let cfg = PushOutConfig::default();
-        let sunk = push_out(
-            &action,
-            &anchor,
-            &Isometry3::translation(0.0, 0.0, -0.003),
-            &cfg,
-        );
-        let clear = push_out(
-            &action,
-            &anchor,
-            &Isometry3::translation(0.0, 0.0, 0.05),
-            &cfg,
-        );
-        assert!(clear.score_m() > sunk.score_m());
-        assert_eq!(rank_by_push_score(&[sunk, clear, sunk]), vec![1, 0, 2]);
-    }
-
-    #[test]
     fn the_grid_finds_exactly_the_points_within_the_clearance() {
         let anchor: Vec<Point3<f32>> = (0..400)
             .map(|i| {
@@ -375,7 +411,15 @@ mod tests {
             Point3::new(0.0, 0.03, 0.0),
         ] {
             let mut found = Vec::new();
-            grid.within(&q, |d, _| found.push(d));
+            let bound = grid.within(&q, |d, _| found.push(d));
+            let nearest = anchor
+                .iter()
+                .map(|a| (q - a.cast::<f64>()).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(bound <= nearest, "{bound} > {nearest}");
+            if !grid.coarse_near(&q) {
+                assert!(block_cover(0.006 * COARSE, &q) <= nearest);
+            }
             let mut brute: Vec<f64> = anchor
                 .iter()
                 .map(|a| (q - a.cast::<f64>()).norm())
@@ -387,6 +431,83 @@ mod tests {
             hits += brute.len();
         }
         assert!(hits > 0, "the queries must meet some points");
+    }
+
+    /// The push without the distance bounds: every placed point queried every iteration.
+    fn push_without_bounds(
+        grid: &AnchorGrid,
+        action_m: &[Point3<f32>],
+        pose: &Isometry3<f64>,
+        config: &PushOutConfig,
+    ) -> PushOut {
+        let c = grid.cell_m;
+        let placed: Vec<Point3<f64>> = action_m.iter().map(|p| pose * p.cast::<f64>()).collect();
+        let pass = |offset: &Vector3<f64>| {
+            let (mut min_d, mut dir, mut total_w) = (c, Vector3::zeros(), 0.0);
+            for p in &placed {
+                let p = p + offset;
+                grid.within(&p, |d, q| {
+                    min_d = min_d.min(d);
+                    if d > 1e-12 {
+                        dir += (p - q) * ((c - d) / d);
+                        total_w += c - d;
+                    }
+                });
+            }
+            if total_w > 0.0 {
+                dir /= total_w;
+            }
+            (min_d, dir, c - min_d)
+        };
+        let mut offset = Vector3::zeros();
+        let (d0, mut dir, mut shortfall) = pass(&offset);
+        let (mut d_now, mut iterations) = (d0, 0);
+        while iterations < config.iterations && shortfall > 0.0 && dir.norm() >= 1e-9 {
+            offset += dir * shortfall.min(config.max_step_m);
+            iterations += 1;
+            (d_now, dir, shortfall) = pass(&offset);
+        }
+        PushOut {
+            before: *pose,
+            after: Translation3::from(offset) * pose,
+            moved_m: offset,
+            min_distance_before_m: d0,
+            min_distance_after_m: d_now,
+            iterations,
+        }
+    }
+
+    #[test]
+    fn skipping_far_points_changes_nothing_bit_for_bit() {
+        // A post-like column of anchor points and a wide action patch sunk into it, plus a
+        // far part that the bounds skip.
+        let anchor: Vec<Point3<f32>> = (0..3000)
+            .map(|i| {
+                let t = i as f32 * 0.61;
+                let z = (i as f32 * 0.00011) % 0.3;
+                Point3::new(0.01 * t.cos(), 0.01 * t.sin(), z)
+            })
+            .collect();
+        let mut action = plane(0.0, 0.004, 12);
+        action.extend(
+            plane(0.0, 0.01, 4)
+                .into_iter()
+                .map(|p| p + Vector3::new(0.3, 0.0, 0.0)),
+        );
+        let cfg = PushOutConfig::wide();
+        let grid = AnchorGrid::new(&anchor, cfg.clearance_m);
+        let mut moved = 0;
+        for (i, z) in [0.05, 0.1, 0.2, 0.31, 0.5].into_iter().enumerate() {
+            let pose = Isometry3::new(
+                Vector3::new(0.004 * i as f64, -0.003, z),
+                Vector3::new(0.3, 0.1 * i as f64, 0.7),
+            );
+            let fast = push_out_in(&grid, &action, &pose, &cfg);
+            let slow = push_without_bounds(&grid, &action, &pose, &cfg);
+            assert_eq!(fast, slow, "pose {i}");
+            moved += usize::from(fast.iterations > 0);
+        }
+        assert!(moved >= 3, "most poses must need a push ({moved})");
     }
 
     #[test]

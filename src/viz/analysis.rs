@@ -9,6 +9,7 @@ use super::sweep::SweepAnalysis;
 use crate::episode::Episode;
 use crate::geometry::pose_error::{closest, PoseError};
 use crate::infer::Prediction;
+use crate::ranking::{plausibility, rank, Plausibility, RANKING};
 use nalgebra::Point3;
 
 /// Without an oracle verdict, a sample lands on its nearest target when it is at most this far
@@ -54,6 +55,10 @@ pub struct EpisodeAnalysis {
     pub anchor_entropy: Option<f64>,
     /// The latent sweep (`viz --sweep`), where one ran; set by the caller after [`Self::new`].
     pub sweep: Option<SweepAnalysis>,
+    /// `[K]` what the observation alone says about each sample, in draw order.
+    pub plausibility: Vec<Plausibility>,
+    /// `[K]` sample indices by [`RANKING`], most plausible first: the one a robot would execute.
+    pub ranking: Vec<usize>,
 }
 
 impl EpisodeAnalysis {
@@ -78,6 +83,7 @@ impl EpisodeAnalysis {
                 samples_per_target[i] += 1;
             }
         }
+        let plausibility = plausibility(&episode.observation, prediction);
         Self {
             target_mass: target_mass(episode, prediction),
             samples,
@@ -85,6 +91,8 @@ impl EpisodeAnalysis {
             action_entropy: entropy(&prediction.prior_action),
             anchor_entropy: entropy(&prediction.prior_anchor),
             sweep: None,
+            ranking: rank(&plausibility, RANKING),
+            plausibility,
         }
     }
 

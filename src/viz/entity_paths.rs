@@ -90,6 +90,10 @@ pub const OUTCOME_ARCHETYPE: &str = "Outcome";
 /// Archetype of the collision-aware push of a sample: `moved_m`, `clearance_before_m`,
 /// `clearance_after_m`, `iterations`.
 pub const PUSH_ARCHETYPE: &str = "Push";
+/// Archetype of a sample's observation-only plausibility on the placement entity: `rank` (0 =
+/// first by `taxposed::ranking::RANKING`), `probe_push_m`, `contact_m`, `support_share`,
+/// `fit_residual_m`, `latent_probability`, `agreement`.
+pub const PLAUSIBILITY_ARCHETYPE: &str = "Plausibility";
 
 /// `world/samples/{k}`: the root of sample k (cleared recursively at step k + 1).
 pub fn sample(k: usize) -> String {

@@ -12,6 +12,7 @@ use super::entity_paths as paths;
 use super::summary;
 use crate::episode::{Episode, Mesh};
 use crate::infer::{Prediction, Sample};
+use crate::ranking::Plausibility;
 use nalgebra::{Isometry3, Point3};
 use rerun::external::arrow::array::{
     ArrayRef, BooleanArray, Float32Array, StringArray, UInt32Array,
@@ -83,7 +84,9 @@ pub fn log_episode(
         if k > 0 {
             rec.log(paths::sample(k - 1), &rerun::Clear::recursive())?;
         }
-        log_sample(rec, k, episode, prediction, sample, sa)?;
+        let rank = analysis.ranking.iter().position(|&i| i == k);
+        let plaus = analysis.plausibility.get(k).zip(rank);
+        log_sample(rec, k, episode, prediction, sample, sa, plaus)?;
     }
     Ok(())
 }
@@ -425,6 +428,23 @@ fn top_pairs(weights: &[f32], n: usize) -> Vec<usize> {
     idx
 }
 
+/// The [`paths::PLAUSIBILITY_ARCHETYPE`] components of one sample: its place in the ranking
+/// (0 = the one a robot would execute) and what the observation says about it.
+fn plausibility_values(p: &Plausibility, rank: usize) -> rerun::DynamicArchetype {
+    let f = |v: f64| Arc::new(Float32Array::from(vec![v as f32])) as ArrayRef;
+    rerun::DynamicArchetype::new(paths::PLAUSIBILITY_ARCHETYPE)
+        .with_component_from_data(
+            "rank",
+            Arc::new(UInt32Array::from(vec![rank as u32])) as ArrayRef,
+        )
+        .with_component_from_data("probe_push_m", f(p.probe_push_m))
+        .with_component_from_data("contact_m", f(p.contact_m))
+        .with_component_from_data("support_share", f(p.support_share))
+        .with_component_from_data("fit_residual_m", f(p.fit_residual_m))
+        .with_component_from_data("latent_probability", f(p.latent_probability))
+        .with_component_from_data("agreement", f(p.agreement))
+}
+
 fn log_sample(
     rec: &RecordingStream,
     k: usize,
@@ -432,6 +452,7 @@ fn log_sample(
     prediction: &Prediction,
     s: &Sample,
     sa: &SampleAnalysis,
+    plausibility: Option<(&Plausibility, usize)>,
 ) -> Result<(), LogError> {
     let pa = s.latent_action_m;
     let pb = s.latent_anchor_m;
@@ -552,13 +573,13 @@ fn log_sample(
     };
     let label = summary::sample_line(k, episode, sa);
     let outcome = outcome_values(episode, sa);
-    rec.log(
-        paths::sample_placement(k),
-        &[
-            &cloud(&placed.points_m, color, RADIUS_PLACEMENT_M) as &dyn AsComponents,
-            &outcome,
-        ],
-    )?;
+    let plausibility = plausibility.map(|(p, rank)| plausibility_values(p, rank));
+    let placed_cloud = cloud(&placed.points_m, color, RADIUS_PLACEMENT_M);
+    let mut parts: Vec<&dyn AsComponents> = vec![&placed_cloud, &outcome];
+    if let Some(v) = &plausibility {
+        parts.push(v);
+    }
+    rec.log(paths::sample_placement(k), &parts)?;
     for m in &episode.meshes.action {
         let t = transform3d(&s.transform);
         let mesh = mesh3d(m, [color[0], color[1], color[2], 160]);

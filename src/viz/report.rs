@@ -8,6 +8,7 @@ use super::analysis::EpisodeAnalysis;
 use super::sweep::{SweepAnalysis, SweptSide};
 use crate::episode::Episode;
 use crate::infer::Prediction;
+use crate::ranking::Plausibility;
 use nalgebra::Isometry3;
 use serde::Serialize;
 
@@ -77,6 +78,9 @@ pub struct EpisodeReport {
     pub prior: PriorReport,
     /// The K samples in draw order.
     pub samples: Vec<SampleReport>,
+    /// Sample indices, most plausible first by the observation-only ranking
+    /// (`taxposed::ranking::RANKING`): the first is the one a robot would execute.
+    pub ranking: Vec<usize>,
     /// Targets that at least one sample lands on (see `EpisodeAnalysis::targets_hit`). `null` without targets.
     pub coverage: Option<Coverage>,
     /// Per-stage time for this episode, milliseconds.
@@ -268,6 +272,8 @@ pub struct SampleReport {
     /// The collision-aware push, where the configuration has it on (omitted otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub push: Option<PushReport>,
+    /// What the observation alone says about this sample (metres; see `taxposed::ranking`).
+    pub plausibility: Plausibility,
 }
 
 /// What the collision-aware push did to one sample (metres).
@@ -351,8 +357,9 @@ impl EpisodeReport {
             .samples
             .iter()
             .zip(&analysis.samples)
+            .zip(&analysis.plausibility)
             .enumerate()
-            .map(|(k, (s, a))| SampleReport {
+            .map(|(k, ((s, a), plaus))| SampleReport {
                 index: k,
                 latent: Latent {
                     action: s.latent_action_m.coords.into(),
@@ -372,6 +379,7 @@ impl EpisodeReport {
                     clearance_after_m: p.min_distance_after_m,
                     iterations: p.iterations,
                 }),
+                plausibility: *plaus,
             })
             .collect();
         Self {
@@ -401,6 +409,7 @@ impl EpisodeReport {
                 }),
             },
             samples,
+            ranking: analysis.ranking.clone(),
             coverage: has_targets.then(|| Coverage {
                 targets_hit: analysis.targets_hit(),
                 targets_total: episode.targets.len(),

@@ -7,8 +7,9 @@ use super::colormap::LogScale;
 use super::log::PRIOR_DECADES;
 use super::sweep::{SweepAnalysis, SweptSide};
 use crate::episode::Episode;
-use crate::geometry::push_out::{rank_by_push_score, PushOut};
+use crate::geometry::push_out::PushOut;
 use crate::infer::Prediction;
+use crate::ranking::RANKING;
 use std::fmt::Write as _;
 
 /// One line about sample `k`: outcome, error to and name of the nearest target.
@@ -97,16 +98,26 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
     }
     let pushes: Vec<PushOut> = prediction.samples.iter().filter_map(|x| x.push).collect();
     if !pushes.is_empty() && pushes.len() == prediction.samples.len() {
-        let order = rank_by_push_score(&pushes);
         let moved_mm: Vec<String> = pushes
             .iter()
             .map(|p| format!("{:.1}", p.moved_m.norm() * 1e3))
             .collect();
-        let ranked: Vec<String> = order.iter().map(|i| i.to_string()).collect();
         let _ = writeln!(
             s,
-            "\ncollision-aware push (observation only): moved {} mm per sample; ranked by clearance reached minus distance pushed: {}",
-            moved_mm.join(" / "),
+            "\ncollision-aware push (observation only): moved {} mm per sample",
+            moved_mm.join(" / ")
+        );
+    }
+    if let Some(&top) = analysis.ranking.first() {
+        let ranked: Vec<String> = analysis.ranking.iter().map(|i| i.to_string()).collect();
+        let outcome = analysis.samples[top]
+            .verdict
+            .as_ref()
+            .map_or("not judged", |v| if v.success { "hangs" } else { "fails" });
+        let _ = writeln!(
+            s,
+            "\n**ranked first (observation only): sample {top}, which {outcome}**; order by {}: {}",
+            RANKING.describe(),
             ranked.join(", ")
         );
     }
