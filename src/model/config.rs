@@ -77,6 +77,22 @@ pub struct PushOutConfig {
     pub iterations: usize,
 }
 
+impl PushOutConfig {
+    /// 14 mm of clearance, steps of at most 2 mm, 60 iterations: the push the `cpu-equi`
+    /// preset ships with. Chosen on validation scenes (seed 2000, 40–60 per rack count, not
+    /// the table's seed 1000) among 3, 6, 10, 14 and 20 mm: the mean success of all K = 16
+    /// samples went from 0.06 / 0.25 / 0.14 (1 / 2 / 3 racks) at the yardstick's 6 mm to
+    /// 0.11 / 0.41 / 0.22. The observed clouds are a few mm apart and partial, so a placement
+    /// clear of them by 6 mm can still be inside the rack.
+    pub fn wide() -> Self {
+        Self {
+            clearance_m: 0.014,
+            max_step_m: 0.002,
+            iterations: 60,
+        }
+    }
+}
+
 impl Default for PushOutConfig {
     /// The yardstick's clearance and budget: 6 mm, steps of at most 2 mm, 20 iterations.
     fn default() -> Self {
@@ -205,7 +221,7 @@ impl ModelConfig {
     /// C = 32 channels (the yardstick's), 128 action and 192 anchor points (two racks share the
     /// anchor budget), width 128, k 16, softplus weights, the mean-distance loss in decimetres,
     /// action-only Procrustes and losses (`anchor_flow: false`) and the collision-aware push at
-    /// 6 mm. (The first shipped run used the dual flow: `assets/cpu-equi-dual/taxposed.json`.)
+    /// 14 mm ([`PushOutConfig::wide`]). (The first shipped run used the dual flow: `assets/cpu-equi-dual/taxposed.json`.)
     pub fn cpu_equi() -> Self {
         Self {
             name: "cpu-equi".into(),
@@ -222,7 +238,7 @@ impl ModelConfig {
                 weights: PointWeights::Softplus,
             }),
             pose_loss: Some(PoseLossForm::MeanDistanceDm),
-            push_out: Some(PushOutConfig::default()),
+            push_out: Some(PushOutConfig::wide()),
             anchor_flow: Some(false),
             ..Self::cpu_default()
         }
