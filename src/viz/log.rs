@@ -571,7 +571,14 @@ fn log_sample(
         Some(_) => colormap::FAILURE,
         None => colormap::UNKNOWN,
     };
-    let label = summary::sample_line(k, episode, sa);
+    let mut label = summary::sample_line(k, episode, sa);
+    if let Some((_, rank)) = plausibility {
+        label.push_str(&format!(
+            " (ranked {} of {})",
+            rank + 1,
+            prediction.samples.len()
+        ));
+    }
     let outcome = outcome_values(episode, sa);
     let plausibility = plausibility.map(|(p, rank)| plausibility_values(p, rank));
     let placed_cloud = cloud(&placed.points_m, color, RADIUS_PLACEMENT_M);
