@@ -34,7 +34,8 @@ pub const AGREE_TRANSLATION_M: f64 = 0.03;
 pub const AGREE_ROTATION_DEG: f64 = 20.0;
 
 /// What the observation says about one sampled placement. All distances in metres, world
-/// frame; computed on the points the model sees (`Prediction::{action,anchor}_points_m`).
+/// frame; computed on the points the model sees (`Prediction::{action,anchor}_points_m`),
+/// except `probe_push_m`, which pushes the full observed clouds as the push itself does.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Plausibility {
     /// Weighted RMS of the Procrustes fit before the push: `sqrt(Σ w_i ‖T x_i − (x_i + f_i)‖²)`
@@ -76,7 +77,8 @@ pub enum RankBy {
 pub const RANKING: RankBy = RankBy::ProbePush;
 
 impl RankBy {
-    /// A few words for a summary line ("the distance pushed, farthest first").
+    /// A few words for a summary line ("draw order", "the clearance to the rack, largest
+    /// first", …).
     pub fn describe(self) -> &'static str {
         match self {
             RankBy::Draw => "draw order",
