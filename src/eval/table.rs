@@ -5,9 +5,8 @@ use crate::eval::metrics::Summary;
 /// Formats rows as a fixed-width text table (a header line, a rule, one line per row).
 ///
 /// Columns: model, racks, episodes, K, place success (first sample), best of K, the mean success
-/// over all K samples with its standard error over episodes, mean ε_R (°) and
-/// the success of the sample the observation-only ranking puts first (`ranked@1`), mean ε_R (°) and
-/// ε_t (m) of the first sample to its closest target, mode coverage over K samples, and the
+/// over all K samples with its standard error over episodes, the success of the sample the
+/// observation-only ranking puts first (`ranked@1`), mean ε_R (°) and ε_t (m) of the first sample to its closest target, mode coverage over K samples, and the
 /// prior's mean anchor mass per rack (`-` for TAX-Pose, which has no prior). Where some row has
 /// the latent sweep (`eval --sweep`), three more: the mean success under the learned prior, under
 /// a uniform prior (same decoder and p_A), and the share of episodes where some latent works

@@ -428,21 +428,27 @@ fn top_pairs(weights: &[f32], n: usize) -> Vec<usize> {
     idx
 }
 
+/// One f32 value as a single-row component array.
+fn scalar_f32(v: f64) -> ArrayRef {
+    Arc::new(Float32Array::from(vec![v as f32]))
+}
+
+/// One u32 value as a single-row component array.
+fn scalar_u32(v: usize) -> ArrayRef {
+    Arc::new(UInt32Array::from(vec![v as u32]))
+}
+
 /// The [`paths::PLAUSIBILITY_ARCHETYPE`] components of one sample: its place in the ranking
 /// (0 = the one a robot would execute) and what the observation says about it.
 fn plausibility_values(p: &Plausibility, rank: usize) -> rerun::DynamicArchetype {
-    let f = |v: f64| Arc::new(Float32Array::from(vec![v as f32])) as ArrayRef;
     rerun::DynamicArchetype::new(paths::PLAUSIBILITY_ARCHETYPE)
-        .with_component_from_data(
-            "rank",
-            Arc::new(UInt32Array::from(vec![rank as u32])) as ArrayRef,
-        )
-        .with_component_from_data("probe_push_m", f(p.probe_push_m))
-        .with_component_from_data("contact_m", f(p.contact_m))
-        .with_component_from_data("support_share", f(p.support_share))
-        .with_component_from_data("fit_residual_m", f(p.fit_residual_m))
-        .with_component_from_data("latent_probability", f(p.latent_probability))
-        .with_component_from_data("agreement", f(p.agreement))
+        .with_component_from_data("rank", scalar_u32(rank))
+        .with_component_from_data("probe_push_m", scalar_f32(p.probe_push_m))
+        .with_component_from_data("contact_m", scalar_f32(p.contact_m))
+        .with_component_from_data("support_share", scalar_f32(p.support_share))
+        .with_component_from_data("fit_residual_m", scalar_f32(p.fit_residual_m))
+        .with_component_from_data("latent_probability", scalar_f32(p.latent_probability))
+        .with_component_from_data("agreement", scalar_f32(p.agreement))
 }
 
 fn log_sample(
@@ -543,15 +549,11 @@ fn log_sample(
 
     if let Some(push) = &s.push {
         let before = episode.observation.action.transformed(&push.before);
-        let f = |v: f64| Arc::new(Float32Array::from(vec![v as f32])) as ArrayRef;
         let values = rerun::DynamicArchetype::new(paths::PUSH_ARCHETYPE)
-            .with_component_from_data("moved_m", f(push.moved_m.norm()))
-            .with_component_from_data("clearance_before_m", f(push.min_distance_before_m))
-            .with_component_from_data("clearance_after_m", f(push.min_distance_after_m))
-            .with_component_from_data(
-                "iterations",
-                Arc::new(UInt32Array::from(vec![push.iterations as u32])) as ArrayRef,
-            );
+            .with_component_from_data("moved_m", scalar_f32(push.moved_m.norm()))
+            .with_component_from_data("clearance_before_m", scalar_f32(push.min_distance_before_m))
+            .with_component_from_data("clearance_after_m", scalar_f32(push.min_distance_after_m))
+            .with_component_from_data("iterations", scalar_u32(push.iterations));
         rec.log(
             paths::sample_before_push(k),
             &[
@@ -634,14 +636,8 @@ fn outcome_values(episode: &Episode, sa: &SampleAnalysis) -> rerun::DynamicArche
                 "closest_target",
                 Arc::new(StringArray::from(vec![episode.targets[i].name.clone()])) as ArrayRef,
             )
-            .with_component_from_data(
-                "rotation_error_deg",
-                Arc::new(Float32Array::from(vec![e.rotation_deg as f32])) as ArrayRef,
-            )
-            .with_component_from_data(
-                "translation_error_m",
-                Arc::new(Float32Array::from(vec![e.translation_m as f32])) as ArrayRef,
-            );
+            .with_component_from_data("rotation_error_deg", scalar_f32(e.rotation_deg))
+            .with_component_from_data("translation_error_m", scalar_f32(e.translation_m));
     }
     if let Some(v) = &sa.verdict {
         a = a
