@@ -93,6 +93,19 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
     if let Some(sweep) = &analysis.sweep {
         let _ = writeln!(s, "**latent sweep: {}**\n", sweep.verdict_line());
     }
+    if let Some(&top) = analysis.ranking.first() {
+        let ranked: Vec<String> = analysis.ranking.iter().map(|i| i.to_string()).collect();
+        let outcome = analysis.samples[top]
+            .verdict
+            .as_ref()
+            .map_or("not judged", |v| if v.success { "hangs" } else { "fails" });
+        let _ = writeln!(
+            s,
+            "**ranked first (observation only): sample {top}, which {outcome}**; order by {}: {}\n",
+            RANKING.describe(),
+            ranked.join(", ")
+        );
+    }
     for (i, sa) in analysis.samples.iter().enumerate() {
         let _ = writeln!(s, "- {}", sample_line(i, episode, sa));
     }
@@ -106,19 +119,6 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
             s,
             "\ncollision-aware push (observation only): moved {} mm per sample",
             moved_mm.join(" / ")
-        );
-    }
-    if let Some(&top) = analysis.ranking.first() {
-        let ranked: Vec<String> = analysis.ranking.iter().map(|i| i.to_string()).collect();
-        let outcome = analysis.samples[top]
-            .verdict
-            .as_ref()
-            .map_or("not judged", |v| if v.success { "hangs" } else { "fails" });
-        let _ = writeln!(
-            s,
-            "\n**ranked first (observation only): sample {top}, which {outcome}**; order by {}: {}",
-            RANKING.describe(),
-            ranked.join(", ")
         );
     }
     let _ = writeln!(s, "\n### colour scales\n");
