@@ -18,6 +18,7 @@ mod log_sweep;
 pub mod output;
 pub mod readback;
 pub mod report;
+pub mod serve;
 pub mod summary;
 pub mod sweep;
 
@@ -27,4 +28,5 @@ mod tests;
 pub use analysis::{EpisodeAnalysis, SampleAnalysis, Verdict};
 pub use blueprint::LayoutSpec;
 pub use log::{log_episode, LogError};
-pub use output::{Output, OutputError, Recording};
+pub use output::{Finished, Output, OutputError, Recording};
+pub use serve::{ServeConfig, ServeError, Serving};

@@ -4,6 +4,7 @@
 
 use super::blueprint::{blueprint, LayoutSpec};
 use super::log::{log_static, LogError};
+use super::serve::{ServeConfig, ServeError, Serving};
 use rerun::blueprint::BlueprintActivation;
 use rerun::log::ChunkBatcherConfig;
 use rerun::{RecordingStream, RecordingStreamBuilder};
@@ -25,6 +26,14 @@ pub enum Output {
     Stdout,
     /// Spawn a viewer (`rerun` on PATH) and stream to it.
     Spawn,
+    /// Host the recording and the web viewer (`--serve`), and also write it to an .rrd file
+    /// (atomically) when `save` is given.
+    Serve {
+        /// Where the servers listen.
+        serve: ServeConfig,
+        /// `--save` beside `--serve`.
+        save: Option<PathBuf>,
+    },
 }
 
 /// Errors opening or finishing the recording.
@@ -63,6 +72,9 @@ pub enum OutputError {
         /// What the SDK reported.
         why: String,
     },
+    /// `--serve` could not start its servers.
+    #[error(transparent)]
+    Serve(#[from] ServeError),
     /// Logging failed.
     #[error(transparent)]
     Log(#[from] LogError),
@@ -80,6 +92,17 @@ pub struct Recording {
     in_memory: bool,
     /// The viewer URL for `Output::Connect`: `finish` checks that the data got there.
     connect_url: Option<String>,
+    /// `Output::Serve`: the web viewer's server and where it listens, handed on by `finish`.
+    #[cfg(feature = "web")]
+    web: Option<(re_web_viewer_server::WebViewerServer, ServeConfig)>,
+}
+
+/// What [`Recording::finish`] leaves behind.
+pub struct Finished {
+    /// The .rrd file written (`--save`), now complete at its target path.
+    pub saved: Option<PathBuf>,
+    /// The running servers (`--serve`): the recording is complete on them too.
+    pub serving: Option<Serving>,
 }
 
 /// The batcher settings: flush by size only (no time-based flushes), so chunking does not depend
@@ -108,29 +131,45 @@ impl Recording {
             let what = what.to_owned();
             move |source| OutputError::Open { what, source }
         };
+        #[cfg(feature = "web")]
+        let mut web = None;
         let (stream, temp) = match output {
             Output::Save(target) => {
-                let dir = match target.parent() {
-                    Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-                    _ => PathBuf::from("."),
-                };
-                let name = target
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_default();
-                let temp = tempfile::Builder::new()
-                    .prefix(&format!(".{name}."))
-                    .suffix(".tmp")
-                    .tempfile_in(&dir)
-                    .map_err(|source| OutputError::Temp {
-                        dir: dir.clone(),
-                        source,
-                    })?
-                    .into_temp_path();
+                let temp = temp_beside(target)?;
                 let stream = builder(recording_name)
                     .save(temp.to_path_buf())
                     .map_err(open_err(&format!("save {}", target.display())))?;
                 (stream, Some((temp, target.clone())))
+            }
+            #[cfg(not(feature = "web"))]
+            Output::Serve { .. } => return Err(ServeError::NoWebFeature.into()),
+            #[cfg(feature = "web")]
+            Output::Serve { serve, save } => {
+                let server = super::serve::start_web_viewer(serve)?;
+                let grpc = super::serve::grpc_sink(serve)?;
+                let (stream, temp) = match save {
+                    Some(target) => {
+                        let temp = temp_beside(target)?;
+                        let file = rerun::sink::FileSink::new(temp.to_path_buf()).map_err(|e| {
+                            OutputError::Open {
+                                what: format!("save {}", target.display()),
+                                source: e.into(),
+                            }
+                        })?;
+                        let stream = builder(recording_name)
+                            .set_sinks((file, grpc))
+                            .map_err(open_err("serve"))?;
+                        (stream, Some((temp, target.clone())))
+                    }
+                    None => {
+                        let stream = builder(recording_name)
+                            .set_sinks((grpc,))
+                            .map_err(open_err("serve"))?;
+                        (stream, None)
+                    }
+                };
+                web = Some((server, serve.clone()));
+                (stream, temp)
             }
             Output::Connect(url) => (
                 builder(recording_name)
@@ -162,6 +201,8 @@ impl Recording {
             temp,
             in_memory: false,
             connect_url,
+            #[cfg(feature = "web")]
+            web,
         })
     }
 
@@ -184,6 +225,8 @@ impl Recording {
                 temp: None,
                 in_memory: true,
                 connect_url: None,
+                #[cfg(feature = "web")]
+                web: None,
             },
             storage,
         ))
@@ -211,16 +254,21 @@ impl Recording {
     }
 
     /// Finalise: flush, write the footer, and for `Save` rename the file over the target.
-    /// Returns the target path for `Save`. For `Connect`, an error when the viewer did not take
-    /// the data within [`CONNECT_FLUSH_TIMEOUT`].
-    pub fn finish(mut self) -> Result<Option<PathBuf>, OutputError> {
+    /// For `Connect`, an error when the viewer did not take the data within
+    /// [`CONNECT_FLUSH_TIMEOUT`]. For `Serve`, the file (if any) is finished the same way and
+    /// the servers keep running in [`Finished::serving`].
+    pub fn finish(mut self) -> Result<Finished, OutputError> {
+        let mut serving = None;
         if let Some(stream) = self.stream.take() {
             if let Some(url) = self.connect_url.take() {
                 let flushed = stream.flush_with_timeout(CONNECT_FLUSH_TIMEOUT);
                 stream.disconnect();
                 drop(stream);
                 return match flushed {
-                    Ok(()) => Ok(None),
+                    Ok(()) => Ok(Finished {
+                        saved: None,
+                        serving: None,
+                    }),
                     Err(e) => Err(OutputError::Delivery {
                         url,
                         why: e.to_string(),
@@ -228,13 +276,9 @@ impl Recording {
                 };
             }
             stream.flush_blocking().ok();
-            if !self.in_memory {
-                // Swapping the sink out finalises the file sink (footer) and joins its thread.
-                stream.disconnect();
-            }
-            drop(stream);
+            serving = self.close(stream);
         }
-        match self.temp.take() {
+        let saved = match self.temp.take() {
             Some((temp, target)) => {
                 // tempfile creates 0600; a recording is an ordinary file (0644).
                 #[cfg(unix)]
@@ -246,11 +290,51 @@ impl Recording {
                     path: target.clone(),
                     source: e.error,
                 })?;
-                Ok(Some(target))
+                Some(target)
             }
-            None => Ok(None),
-        }
+            None => None,
+        };
+        Ok(Finished { saved, serving })
     }
+}
+
+impl Recording {
+    /// Close the stream after its final flush: for `Serve`, finalise only the file child
+    /// (footer written, its thread joined) and hand the live gRPC server on; otherwise swap the
+    /// sink out, which finalises a file sink the same way.
+    fn close(&mut self, stream: RecordingStream) -> Option<Serving> {
+        #[cfg(feature = "web")]
+        if let Some((web, config)) = self.web.take() {
+            stream.finalize_deferred_sinks();
+            return Some(Serving::new(stream, web, config));
+        }
+        if !self.in_memory {
+            stream.disconnect();
+        }
+        None
+    }
+}
+
+/// A temporary file in `target`'s directory, named after it (`.NAME.XXXX.tmp`), removed on drop
+/// unless persisted.
+fn temp_beside(target: &std::path::Path) -> Result<tempfile::TempPath, OutputError> {
+    let dir = match target.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = target
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    Ok(tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".tmp")
+        .tempfile_in(&dir)
+        .map_err(|source| OutputError::Temp {
+            dir: dir.clone(),
+            source,
+        })?
+        .into_temp_path())
 }
 
 impl Drop for Recording {

@@ -297,7 +297,7 @@ fn save_is_atomic_and_reads_back() {
     })
     .unwrap();
     assert!(!target.exists(), "target must not appear before finish");
-    assert_eq!(rec.finish().unwrap(), Some(target.clone()));
+    assert_eq!(rec.finish().unwrap().saved, Some(target.clone()));
     let names: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
         .map(|e| e.unwrap().file_name())

@@ -4,8 +4,10 @@
 
 use anyhow::{bail, Result};
 use clap::Parser;
+use std::net::IpAddr;
 use std::path::PathBuf;
 use taxposed::viz::output::DEFAULT_CONNECT_URL;
+use taxposed::viz::serve::{ServeConfig, DEFAULT_BIND_IP, DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT};
 use taxposed::viz::sweep::SweepMode;
 use taxposed::viz::Output;
 
@@ -20,7 +22,8 @@ viz recordings/*.mcap --save all.rrd --report report.json\n  \
 viz --action mug.ply --anchor rack.ply --save out.rrd\n  \
 viz recordings/2racks.mcap --sweep --save sweep.rrd   # prior or decoder?\n  \
 viz episode.mcap --stdout | rerun -\n  \
-viz episode.mcap --connect            # a viewer already running (`rerun`)"
+viz episode.mcap --connect            # a viewer already running (`rerun`)\n  \
+viz episode.mcap --serve              # a browser opens the printed URL (ssh -L 9090 -L 9876)"
 )]
 pub struct Args {
     /// Episode files: .mcap (contracts §1) or TAX-Pose/NDF .npz demos.
@@ -51,6 +54,24 @@ pub struct Args {
     /// --save/--connect/--stdout.
     #[arg(long, group = "sink")]
     pub spawn: bool,
+
+    /// Host the recording and the Rerun web viewer, print the URL to open, and serve until
+    /// Ctrl-C. Combines with --save.
+    #[arg(long, conflicts_with_all = ["connect", "stdout", "spawn"])]
+    pub serve: bool,
+
+    /// --serve: the web viewer's HTTP port.
+    #[arg(long, value_name = "PORT", default_value_t = DEFAULT_WEB_PORT, requires = "serve")]
+    pub web_port: u16,
+
+    /// --serve: the port of the gRPC server the web viewer reads the recording from.
+    #[arg(long, value_name = "PORT", default_value_t = DEFAULT_GRPC_PORT, requires = "serve")]
+    pub grpc_port: u16,
+
+    /// --serve: the IPv4 address both servers bind to. The default serves this machine only
+    /// (reach it with `ssh -L`); 0.0.0.0 serves every network the machine is on.
+    #[arg(long, value_name = "IP", default_value_t = DEFAULT_BIND_IP, requires = "serve")]
+    pub bind: IpAddr,
 
     /// Number of latent samples K per episode.
     #[arg(long, value_name = "K", default_value_t = 16)]
@@ -180,7 +201,39 @@ impl Args {
                 bail!("--save {}: not a file path", save.display());
             }
         }
-        let output = if let Some(p) = self.save {
+        let output = if self.serve {
+            if !cfg!(feature = "web") {
+                return Err(taxposed::viz::ServeError::NoWebFeature.into());
+            }
+            if !self.bind.is_ipv4() {
+                bail!(
+                    "--bind {}: give an IPv4 address (Rerun's gRPC server takes IPv4 only)",
+                    self.bind
+                );
+            }
+            for (flag, port) in [
+                ("--web-port", self.web_port),
+                ("--grpc-port", self.grpc_port),
+            ] {
+                if port == 0 {
+                    bail!("{flag} 0: give a port from 1 to 65535");
+                }
+            }
+            if self.web_port == self.grpc_port {
+                bail!(
+                    "--web-port and --grpc-port are both {}: give two ports",
+                    self.web_port
+                );
+            }
+            Output::Serve {
+                serve: ServeConfig {
+                    bind_ip: self.bind,
+                    web_port: self.web_port,
+                    grpc_port: self.grpc_port,
+                },
+                save: self.save,
+            }
+        } else if let Some(p) = self.save {
             Output::Save(p)
         } else if let Some(url) = self.connect {
             Output::Connect(url)
@@ -238,6 +291,43 @@ mod tests {
         assert_eq!(parse(&["e.mcap", "-o"]).unwrap().output, Output::Stdout);
         assert_eq!(parse(&["e.mcap"]).unwrap().output, Output::Spawn);
         assert!(parse(&["e.mcap", "--save", "a.rrd", "--stdout"]).is_err());
+        assert_eq!(
+            parse(&["e.mcap", "--serve"]).unwrap().output,
+            Output::Serve {
+                serve: ServeConfig::default(),
+                save: None
+            }
+        );
+        assert_eq!(
+            parse(&[
+                "e.mcap",
+                "--serve",
+                "--save",
+                "o.rrd",
+                "--web-port",
+                "8000",
+                "--grpc-port",
+                "8001",
+                "--bind",
+                "0.0.0.0"
+            ])
+            .unwrap()
+            .output,
+            Output::Serve {
+                serve: ServeConfig {
+                    bind_ip: "0.0.0.0".parse().unwrap(),
+                    web_port: 8000,
+                    grpc_port: 8001
+                },
+                save: Some("o.rrd".into())
+            }
+        );
+        assert!(parse(&["e.mcap", "--serve", "--stdout"]).is_err());
+        assert!(parse(&["e.mcap", "--serve", "--connect"]).is_err());
+        assert!(parse(&["e.mcap", "--web-port", "8000"]).is_err());
+        assert!(parse(&["e.mcap", "--serve", "--web-port", "0"]).is_err());
+        assert!(parse(&["e.mcap", "--serve", "--web-port", "9876"]).is_err());
+        assert!(parse(&["e.mcap", "--serve", "--bind", "::1"]).is_err());
     }
 
     #[test]

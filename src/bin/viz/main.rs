@@ -29,6 +29,13 @@ fn main() -> ExitCode {
 fn run() -> Result<ExitCode> {
     let start = Instant::now();
     let config = args::Args::parse().resolve()?;
+    if let Output::Serve { serve, .. } = &config.output {
+        // A taken port costs one line, before the model loads and before anything is written.
+        if let Err(e) = serve.check_ports_free() {
+            eprintln!("viz: error: {e}");
+            return Ok(ExitCode::FAILURE);
+        }
+    }
 
     let t = Instant::now();
     let stages = stages::RealStages::new(&config)?;
@@ -42,19 +49,23 @@ fn run() -> Result<ExitCode> {
     let result = pipeline::run(&stages, &config.inputs, &recording, config.samples)?;
 
     let wrote_any = !result.episodes.is_empty();
+    let n_episodes = result.episodes.len();
+    let mut serving = None;
     if wrote_any {
         recording.send_blueprint(&pipeline::layout(
             config.samples,
             result.has_demo,
             config.sweep.is_some(),
         ))?;
-        if let Some(path) = recording.finish()? {
+        let finished = recording.finish()?;
+        if let Some(path) = &finished.saved {
             eprintln!(
                 "viz: wrote {} ({} episodes)",
                 path.display(),
                 result.episodes.len()
             );
         }
+        serving = finished.serving;
     } else {
         // Nothing to show: drop the recording unfinished, so no file appears at --save.
         drop(recording);
@@ -78,6 +89,22 @@ fn run() -> Result<ExitCode> {
     }
     if matches!(config.output, Output::Stdout) {
         std::io::stdout().flush().ok();
+    }
+    if let Some(serving) = serving {
+        // The report is written and every episode is on the server: serve until interrupted.
+        // stdout carries only the URL, so scripts can read it.
+        println!("{}", serving.viewer_url());
+        std::io::stdout().flush().ok();
+        eprintln!(
+            "viz: serving {} episodes; open the URL above in a browser (native viewer: rerun {}); Ctrl-C stops",
+            n_episodes,
+            serving.config().grpc_url()
+        );
+        serving
+            .wait_for_interrupt()
+            .context("installing the Ctrl-C handler")?;
+        drop(serving);
+        eprintln!("viz: stopped serving");
     }
     Ok(if result.errors.is_empty() && wrote_any {
         ExitCode::SUCCESS
