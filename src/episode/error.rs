@@ -81,6 +81,13 @@ pub enum EpisodeErrorKind {
     /// `/scene/points` (or an NPZ) has no finite point with the class of the action or anchor.
     #[error("no finite points with class {class} ({role})")]
     EmptyClass { class: i64, role: &'static str },
+    /// Past one of the limits in [`crate::episode::limits`] (file, record, cloud or mesh size).
+    #[error("over a limit: {0}")]
+    OverLimit(String),
+    /// Parses, but cannot be a real scene (a coordinate past
+    /// [`crate::episode::limits::MAX_COORDINATE_M`], a non-finite target).
+    #[error("implausible: {0}")]
+    Implausible(String),
     /// Writing failed.
     #[error("cannot write: {0}")]
     Write(String),

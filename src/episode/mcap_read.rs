@@ -29,8 +29,7 @@ pub const ACTION_CLASS: i64 = 0;
 /// Class label of anchor points in `/scene/points`.
 pub const ANCHOR_CLASS: i64 = 1;
 
-/// Largest record or decompressed chunk accepted (bounds memory on crafted lengths).
-const RECORD_LIMIT_BYTES: usize = 1 << 30;
+use super::limits::MAX_RECORD_BYTES as RECORD_LIMIT_BYTES;
 
 struct ChannelInfo {
     topic: String,

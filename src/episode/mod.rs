@@ -10,6 +10,7 @@ pub mod episode_json;
 pub mod error;
 pub mod foxglove_json;
 pub mod foxglove_proto;
+pub mod limits;
 pub mod mcap_read;
 pub mod mcap_write;
 pub mod npz;
@@ -51,8 +52,16 @@ impl Default for ReadOptions {
 /// in the world frame (message poses applied), metres; non-finite points are dropped and
 /// counted in [`Episode::dropped_points`]; non-fatal problems are in [`Episode::warnings`].
 ///
-/// Errors name the file (and the topic or array where there is one) and never panic.
+/// Errors name the file (and the topic or array where there is one) and never panic. Files,
+/// clouds and coordinates past the bounds in [`limits`] are refused.
 pub fn read_episode(path: &Path, opts: &ReadOptions) -> Result<Episode, EpisodeError> {
+    limits::check_file_size(path)?;
+    let episode = read_episode_unchecked(path, opts)?;
+    limits::check_episode(&episode)?;
+    Ok(episode)
+}
+
+fn read_episode_unchecked(path: &Path, opts: &ReadOptions) -> Result<Episode, EpisodeError> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())

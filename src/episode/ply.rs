@@ -123,11 +123,10 @@ fn bad(path: &Path, kind: EpisodeErrorKind) -> EpisodeError {
 }
 
 /// Reads the `vertex` element of a PLY file as a cloud (metres, the file's frame taken as the
-/// world frame). Returns the cloud and the number of non-finite points dropped.
+/// world frame). Returns the cloud and the number of non-finite points dropped. Files and clouds
+/// past the bounds in [`super::limits`] are refused.
 pub fn read_ply_cloud(path: &Path) -> Result<(Cloud, usize), EpisodeError> {
-    let file_len = std::fs::metadata(path)
-        .map_err(|e| EpisodeError::file(path, EpisodeErrorKind::Io(e)))?
-        .len();
+    let file_len = super::limits::check_file_size(path)?;
     if file_len == 0 {
         return Err(EpisodeError::file(path, EpisodeErrorKind::Empty));
     }
@@ -187,6 +186,7 @@ pub fn read_ply_cloud(path: &Path) -> Result<(Cloud, usize), EpisodeError> {
         }
     }
     let vertex_def = &header.elements[vertex_pos];
+    super::limits::check_point_count(vertex_def.count).map_err(|kind| bad(path, kind))?;
     for axis in ["x", "y", "z"] {
         match vertex_def.properties.get(axis).map(|p| &p.data_type) {
             Some(PropertyType::Scalar(ScalarType::Float | ScalarType::Double)) => {}
@@ -263,6 +263,7 @@ pub fn read_ply_cloud(path: &Path) -> Result<(Cloud, usize), EpisodeError> {
     if cloud.is_empty() {
         return Err(bad(path, EpisodeErrorKind::NoFinitePoints { dropped }));
     }
+    super::limits::check_cloud_of(path, "vertex", &cloud)?;
     Ok((cloud, dropped))
 }
 

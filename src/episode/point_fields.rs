@@ -360,6 +360,7 @@ pub fn decode_points(
     }
 
     let count = grid.width * grid.height; // ≤ need / stride, no overflow
+    super::limits::check_point_count(count)?;
     let mut out = DecodedPoints {
         points: Vec::with_capacity(count),
         colors: (!matches!(colors, ColorSlots::None)).then(|| Vec::with_capacity(count)),
