@@ -34,6 +34,15 @@ pub enum ModelError {
         /// The first mismatch (tensor name and shapes) or the read error.
         message: String,
     },
+    /// The weights load but cannot be a trained network: a parameter is NaN, infinite or past
+    /// [`crate::model::training::MAX_ABS_WEIGHT`] (a corrupt file).
+    #[error("{path}: implausible weights: {message}")]
+    ImplausibleWeights {
+        /// The `.bpk` file.
+        path: PathBuf,
+        /// What was found.
+        message: String,
+    },
     /// The weights could not be written.
     #[error("{path}: cannot save weights: {message}")]
     Save {

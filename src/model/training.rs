@@ -479,13 +479,55 @@ pub fn load_network(
         });
     }
     let fresh = TaxPoseD::new(config, device);
-    fresh
+    let model = fresh
         .try_load_file(&bpk)
         .map_err(|e| ModelError::WeightsMismatch {
-            path: bpk,
+            path: bpk.clone(),
             config: config.name.clone(),
             message: first_problem(&e.to_string()),
-        })
+        })?;
+    let mut check = WeightRange {
+        tensors: 0,
+        bad: None,
+    };
+    model.visit(&mut check);
+    if let Some((index, max_abs)) = check.bad {
+        return Err(ModelError::ImplausibleWeights {
+            path: bpk,
+            message: format!(
+                "parameter tensor {index} holds {max_abs} (NaN, infinite or past ±{MAX_ABS_WEIGHT:e})"
+            ),
+        });
+    }
+    Ok(model)
+}
+
+/// Largest absolute parameter value a loaded network may hold. Trained weights here are
+/// O(1); past this a file is corrupt, and the network's outputs would be meaningless.
+pub const MAX_ABS_WEIGHT: f32 = 1e6;
+
+/// Finds the first float parameter that is non-finite or past [`MAX_ABS_WEIGHT`].
+struct WeightRange {
+    tensors: usize,
+    bad: Option<(usize, f32)>,
+}
+
+impl ModuleVisitor for WeightRange {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let index = self.tensors;
+        self.tensors += 1;
+        if self.bad.is_some() {
+            return;
+        }
+        let t = param.val();
+        let sum = t.clone().sum().into_scalar::<f32>();
+        let max_abs = t.abs().max().into_scalar::<f32>();
+        if !sum.is_finite() {
+            self.bad = Some((index, sum));
+        } else if max_abs.is_nan() || max_abs > MAX_ABS_WEIGHT {
+            self.bad = Some((index, max_abs));
+        }
+    }
 }
 
 /// burn lists every mismatching tensor; keep the first and count the rest (one line).
