@@ -75,6 +75,10 @@ const THREAD_WINDOW: usize = 3;
 /// How far a probe ray may travel to count as blocked, metres.
 const THREAD_REACH_M: f32 = 0.07;
 
+/// Placements whose translation exceeds this (metres, any axis) are judged `fell` without
+/// simulating: no rack is within reach (scenes span metres; inputs are bounded at 1 km).
+pub const FAR_PLACEMENT_M: f64 = 5000.0;
+
 /// Why a placement failed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Failure {
@@ -379,6 +383,23 @@ impl Oracle {
         &self,
         placed_from_observed: &Isometry3<f64>,
     ) -> (Outcome, Option<Isometry3<f64>>) {
+        // A placement that is not finite, or kilometres away (what a corrupt network can
+        // predict), ends off the racks by definition: answered without touching the physics,
+        // which has no bound on its time for such poses.
+        let t = placed_from_observed.translation.vector;
+        let finite = t
+            .iter()
+            .chain(placed_from_observed.rotation.coords.iter())
+            .all(|c| c.is_finite());
+        if !finite || t.amax() > FAR_PLACEMENT_M {
+            let outcome = Outcome {
+                success: false,
+                failure: Some(Failure::Fell),
+                penetration_m: 0.0,
+                touching: None,
+            };
+            return (outcome, None);
+        }
         let pose = pose_from_iso(placed_from_observed);
         let (penetration_m, deepest_rack) = self.penetration(&pose);
         if penetration_m > PENETRATION_TOLERANCE_M {
