@@ -8,6 +8,7 @@ pub mod eval;
 pub mod geometry;
 pub mod infer;
 pub mod model;
+pub mod packed_files;
 pub mod ranking;
 pub mod sim;
 pub mod train;

@@ -239,6 +239,56 @@ struct State {
     window: LogWindow,
 }
 
+/// Load a checkpoint directory as `train --resume` does: the model and training configs from
+/// its manifest, the network weights (`model.bpk` + `model.json`) and the optimiser state
+/// (`optim.bpk`). Every failure names the file.
+fn resume_state(manifest: &Manifest, dir: &Path, device: &Device) -> Result<State, TrainError> {
+    let config: ModelConfig =
+        serde_json::from_value(manifest.model_config.clone()).map_err(|e| {
+            TrainError::Setup(format!(
+                "{}: model config in the manifest: {e}",
+                dir.display()
+            ))
+        })?;
+    let train: TrainConfig =
+        serde_json::from_value(manifest.train_config.clone()).map_err(|e| {
+            TrainError::Setup(format!(
+                "{}: train config in the manifest: {e}",
+                dir.display()
+            ))
+        })?;
+    let model = load_network(&config, &dir.join("model"), device)?;
+    let optim_path = dir.join("optim.bpk");
+    let optim = adam(&train).load(&optim_path).map_err(|e| {
+        TrainError::Setup(format!(
+            "{}: optimizer state does not load: {e}",
+            optim_path.display()
+        ))
+    })?;
+    Ok(State {
+        model,
+        optim,
+        config,
+        train,
+        step: manifest.step,
+        elapsed_before_s: manifest.elapsed_s,
+        wait_before_s: manifest.data_wait_s,
+        window: manifest.log_window.clone().unwrap_or_default(),
+    })
+}
+
+/// The reader behind `train --resume`: find the newest complete checkpoint under `root` (its
+/// `latest.json`) and load it, weights and optimiser state included. Returns its step, or `None`
+/// when `root` holds no checkpoint. (`train` itself also checks the seed and continues the run;
+/// this is the part that reads files, for the fuzz target and tests.)
+pub fn load_latest_checkpoint(root: &Path, device: &Device) -> Result<Option<u64>, TrainError> {
+    let checkpoints = Checkpoints::new(root, 1);
+    match checkpoints.latest()? {
+        Some((manifest, dir)) => Ok(Some(resume_state(&manifest, &dir, device)?.step)),
+        None => Ok(None),
+    }
+}
+
 fn setup(
     opts: &RunOptions,
     checkpoints: &Checkpoints,
@@ -255,30 +305,11 @@ fn setup(
                     opts.seed
                 )));
             }
-            let config: ModelConfig = serde_json::from_value(manifest.model_config.clone()).map_err(|e| {
-                TrainError::Setup(format!("{}: model config in the manifest: {e}", dir.display()))
-            })?;
-            let mut train: TrainConfig = serde_json::from_value(manifest.train_config.clone()).map_err(|e| {
-                TrainError::Setup(format!("{}: train config in the manifest: {e}", dir.display()))
-            })?;
+            let mut state = resume_state(&manifest, &dir, device)?;
             if let Some(steps) = opts.steps_override {
-                train.steps = steps;
+                state.train.steps = steps;
             }
-            let model = load_network(&config, &dir.join("model"), device)?;
-            let optim_path = dir.join("optim.bpk");
-            let optim = adam(&train).load(&optim_path).map_err(|e| {
-                TrainError::Setup(format!("{}: optimizer state does not load: {e}", optim_path.display()))
-            })?;
-            Ok(State {
-                model,
-                optim,
-                config,
-                train,
-                step: manifest.step,
-                elapsed_before_s: manifest.elapsed_s,
-                wait_before_s: manifest.data_wait_s,
-                window: manifest.log_window.clone().unwrap_or_default(),
-            })
+            Ok(state)
         }
         (false, Some((manifest, dir))) => Err(TrainError::Setup(format!(
             "{} already holds a run (checkpoint at step {}); pass --resume to continue it or choose another --out",

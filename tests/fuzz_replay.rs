@@ -1,0 +1,130 @@
+//! Replays every fuzz input kept in the repository (the seeds `fuzz/seeds/<target>/`, the crash
+//! and hang files `tests/fixtures/fuzz/<target>/`, and the reader fixtures the corpora start
+//! from) through the same readers the fuzz targets drive (`fuzz/src/bin/*.rs`), in-process: none may
+//! panic, and each must answer (an episode or an error) quickly. No fuzzer needed.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The files of `dir`, sorted; none when it does not exist.
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.is_file())
+                .collect()
+        })
+        .unwrap_or_default();
+    v.retain(|p| {
+        p.file_name()
+            .is_some_and(|n| !n.to_string_lossy().starts_with('.'))
+    });
+    v.sort();
+    v
+}
+
+/// Run `f` on every input of `target` (its seeds, crash fixtures and reader fixtures), each
+/// under 10 s. `f` says whether the reader accepted the input. Returns (ran, accepted).
+fn replay(target: &str, mut f: impl FnMut(&[u8], &Path) -> bool) -> (usize, usize) {
+    let scratch = tempfile::tempdir().unwrap();
+    let mut inputs = files(&root().join("fuzz/seeds").join(target));
+    inputs.extend(files(&root().join("tests/fixtures/fuzz").join(target)));
+    let ext = format!(".{target}");
+    inputs.extend(
+        files(&root().join("tests/fixtures"))
+            .into_iter()
+            .filter(|p| p.to_string_lossy().ends_with(&ext)),
+    );
+    let mut accepted = 0;
+    for input in &inputs {
+        let data = std::fs::read(input).unwrap();
+        let start = Instant::now();
+        accepted += usize::from(f(&data, scratch.path()));
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "{}: took {:?}",
+            input.display(),
+            start.elapsed()
+        );
+    }
+    (inputs.len(), accepted)
+}
+
+/// Every target has inputs, and the real files among them are read: the harness reaches the
+/// reader (a broken harness would answer every input with an error).
+fn check(target: &str, (ran, accepted): (usize, usize)) {
+    assert!(ran > 0, "no {target} inputs");
+    assert!(accepted > 0, "no {target} input was accepted ({ran} ran)");
+}
+
+#[test]
+fn mcap_inputs_never_panic() {
+    let opts = taxposed::episode::ReadOptions::default();
+    let n = replay("mcap", |data, dir| {
+        let p = dir.join("input.mcap");
+        std::fs::write(&p, data).unwrap();
+        taxposed::episode::read_episode(&p, &opts).is_ok()
+    });
+    check("mcap", n);
+}
+
+#[test]
+fn ply_inputs_never_panic() {
+    let n = replay("ply", |data, dir| {
+        let p = dir.join("input.ply");
+        std::fs::write(&p, data).unwrap();
+        taxposed::episode::ply::read_ply_cloud(&p).is_ok()
+    });
+    check("ply", n);
+}
+
+#[test]
+fn npz_inputs_never_panic() {
+    let opts = taxposed::episode::ReadOptions::default();
+    let n = replay("npz", |data, dir| {
+        let p = dir.join("input.npz");
+        std::fs::write(&p, data).unwrap();
+        taxposed::episode::read_episode(&p, &opts).is_ok()
+    });
+    check("npz", n);
+}
+
+#[test]
+fn weights_inputs_never_panic() {
+    let n = replay("weights", |data, dir| {
+        for e in std::fs::read_dir(dir).unwrap().flatten() {
+            std::fs::remove_file(e.path()).ok();
+        }
+        for (name, bytes) in taxposed::packed_files::unpack(data) {
+            if name == "w.bpk" || name == "w.json" {
+                std::fs::write(dir.join(&name), bytes).unwrap();
+            }
+        }
+        taxposed::infer::Predictor::load(&dir.join("w.bpk")).is_ok()
+    });
+    check("weights", n);
+}
+
+#[test]
+fn checkpoint_inputs_never_panic() {
+    let device = taxposed::infer::inference_device();
+    let n = replay("checkpoint", |data, dir| {
+        std::fs::remove_dir_all(dir).ok();
+        let ckpt = dir.join("step-000000001");
+        std::fs::create_dir_all(&ckpt).unwrap();
+        for (name, bytes) in taxposed::packed_files::unpack(data) {
+            let at = if name == "latest.json" { dir } else { &ckpt };
+            std::fs::write(at.join(&name), bytes).unwrap();
+        }
+        matches!(
+            taxposed::train::run::load_latest_checkpoint(dir, &device),
+            Ok(Some(_))
+        )
+    });
+    check("checkpoint", n);
+}
