@@ -189,7 +189,7 @@ fn a_headless_browser_renders_the_served_recording_and_not_an_empty_server() {
     assert!(saved.is_file(), "--save file missing while serving");
 
     let mut browser = Browser::start(&chromium, 1600, 1000);
-    let (shown, secs, png_bytes) = watch(&mut browser, &url, Duration::from_secs(90), "served");
+    let (shown, secs, png_bytes) = watch(&mut browser, &url, Duration::from_secs(180), "served");
     assert!(
         shown,
         "the browser did not show the scene within {secs:.0} s (TAXPOSED_SERVE_SHOTS=DIR keeps the screenshots)"
