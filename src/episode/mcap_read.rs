@@ -92,6 +92,10 @@ fn stream_records(bytes: &[u8]) -> Streamed {
                 ) {
                     continue;
                 }
+                if let Some(why) = lengths_overrun(opcode, data) {
+                    out.stopped_by = Some(why);
+                    break;
+                }
                 match mcap::parse_record(opcode, data) {
                     Ok(Record::Schema { header, .. }) => {
                         schemas.insert(header.id, (header.name, header.encoding));
@@ -158,33 +162,47 @@ fn first_bad_chunk(bytes: &[u8]) -> Option<(usize, String)> {
     let mut index = 0usize;
     while let (Some(&opcode), Some(len)) = (bytes.get(pos), u64_at(bytes, pos + 1)) {
         let body_start = pos + 9;
-        let Some(body) = usize::try_from(len)
+        let Some(end) = usize::try_from(len)
             .ok()
             .and_then(|l| body_start.checked_add(l))
-            .and_then(|end| bytes.get(body_start..end))
         else {
-            return None; // cut inside this record: the stream reports it
+            return None; // a length past any file: the stream reports it
         };
+        // A record cut by the end of the file: the stream reports the truncation; only a cut
+        // uncompressed chunk is still checked (its records are streamed as they arrive).
+        let cut = end > bytes.len();
+        let body = &bytes[body_start.min(bytes.len())..end.min(bytes.len())];
+        if cut && opcode != op::CHUNK {
+            return None;
+        }
         if opcode == op::DATA_END || opcode == op::FOOTER {
             return None;
         }
         if opcode == op::CHUNK {
             index += 1;
             let bad = |why: String| Some((pos, format!("chunk {index} at byte {pos}: {why}")));
+            let header_cut = |why: &str| if cut { None } else { bad(why.into()) };
             // start u64, end u64, uncompressed_size u64, crc u32, compression string, compressed_size u64
             let Some(declared) = u64_at(body, 16) else {
-                return bad("header cut short".into());
+                return header_cut("header cut short");
             };
             let Some(name_len) = body
                 .get(28..32)
                 .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
             else {
-                return bad("header cut short".into());
+                return header_cut("header cut short");
             };
-            let Some(name) = body.get(32..32 + name_len) else {
-                return bad("header cut short".into());
+            let Some(name) = body.get(32..32usize.saturating_add(name_len)) else {
+                return header_cut("header cut short");
             };
             let at = 32 + name_len;
+            if cut {
+                let (Some(region), true) = (u64_at(body, at), name.is_empty()) else {
+                    return None;
+                };
+                let available = body.get(at + 8..).unwrap_or_default();
+                return records_overrun(available, region).and_then(bad);
+            }
             let Some(compressed) = u64_at(body, at)
                 .and_then(|c| usize::try_from(c).ok())
                 .and_then(|c| body.get(at + 8..(at + 8).checked_add(c)?))
@@ -216,8 +234,102 @@ fn first_bad_chunk(bytes: &[u8]) -> Option<(usize, String)> {
                     ))
                 }
             }
+            let content = match name {
+                b"zstd" | b"lz4" => &out[..],
+                b"" => compressed,
+                _ => &[][..],
+            };
+            if let Some(why) = records_overrun(content, content.len() as u64) {
+                return bad(why);
+            }
         }
         pos = body_start + body.len();
+    }
+    None
+}
+
+/// Whether a Schema or Channel record declares a string, byte array or map longer than the
+/// record: mcap 0.25 allocates the declared length before reading it (a 4 KB file asked for
+/// 4 GB). Found by fuzzing (`tests/fixtures/fuzz/mcap/`).
+fn lengths_overrun(opcode: u8, data: &[u8]) -> Option<String> {
+    /// Skip a `u32`-length-prefixed field at `at`; the position after it, or `None`.
+    fn prefixed(data: &[u8], at: usize) -> Option<usize> {
+        let len = u32::from_le_bytes(data.get(at..at.checked_add(4)?)?.try_into().ok()?);
+        let end = (at + 4).checked_add(len as usize)?;
+        (end <= data.len()).then_some(end)
+    }
+    let fields: &[&str] = match opcode {
+        // id u16, name, encoding, data (u32 length)
+        op::SCHEMA => &["name", "encoding", "data"],
+        // id u16, schema_id u16, topic, message_encoding, metadata (u32 byte length)
+        op::CHANNEL => &["topic", "message_encoding", "metadata"],
+        _ => return None,
+    };
+    let mut at = if opcode == op::SCHEMA { 2 } else { 4 };
+    let record = if opcode == op::SCHEMA {
+        "schema"
+    } else {
+        "channel"
+    };
+    for field in fields {
+        let Some(next) = prefixed(data, at) else {
+            return Some(format!(
+                "a {record} record's {field} runs past the record's {} bytes",
+                data.len()
+            ));
+        };
+        if *field == "metadata" {
+            // map<string, string>: every key and value inside the map's bytes.
+            let map = &data[at + 4..next];
+            let mut m = 0;
+            while m < map.len() {
+                match prefixed(map, m).and_then(|k| prefixed(map, k)) {
+                    Some(after) => m = after,
+                    None => {
+                        return Some(format!(
+                            "a channel record's metadata entry runs past the map's {} bytes",
+                            map.len()
+                        ))
+                    }
+                }
+            }
+        }
+        at = next;
+    }
+    None
+}
+
+/// Whether the records inside a chunk's (uncompressed) content run past the chunk's record
+/// region of `region_len` bytes: mcap 0.25 subtracts each record's length from the bytes left
+/// in the chunk without checking (an overflow panic in a checked build, a wrapped count that
+/// reads past the chunk otherwise). `content` may be shorter than the region (a file cut
+/// inside the chunk): the records it holds are checked, the cut itself is not an error here.
+/// Found by fuzzing (`tests/fixtures/fuzz/mcap/`).
+fn records_overrun(content: &[u8], region_len: u64) -> Option<String> {
+    let region = usize::try_from(region_len).unwrap_or(usize::MAX);
+    let mut at = 0usize;
+    while at < content.len().min(region) {
+        let Some(len) = content
+            .get(at + 1..at + 9)
+            .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0xff; 8])))
+        else {
+            if content.len() < region {
+                return None; // cut by the end of the file
+            }
+            return Some(format!(
+                "a record header at byte {at} of the chunk's {region} record bytes is cut short"
+            ));
+        };
+        let end = usize::try_from(len)
+            .ok()
+            .and_then(|l| (at + 9).checked_add(l))
+            .filter(|&end| end <= region);
+        let Some(end) = end else {
+            return Some(format!(
+                "a record of {len} bytes at byte {at} runs past the chunk's {region} record bytes"
+            ));
+        };
+        at = end;
     }
     None
 }
