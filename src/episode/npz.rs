@@ -75,9 +75,9 @@ fn u32_at(b: &[u8], at: usize) -> Option<usize> {
     Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize)
 }
 
-/// Bytes an NPY header's `descr` and `shape` call for, or `None` when the header does not parse
-/// (the NPY reader then reports it).
-fn npy_declared_bytes(npy: &[u8]) -> Option<u128> {
+/// The header text of an NPY array (the Python dict literal after the magic and length), or
+/// `None` where there is none.
+fn npy_header(npy: &[u8]) -> Option<&str> {
     if !npy.starts_with(b"\x93NUMPY") {
         return None;
     }
@@ -85,7 +85,48 @@ fn npy_declared_bytes(npy: &[u8]) -> Option<u128> {
         1 => (u16_at(npy, 8)?, 10),
         _ => (u32_at(npy, 8)?, 12),
     };
-    let header = std::str::from_utf8(npy.get(start..start.checked_add(len)?)?).ok()?;
+    std::str::from_utf8(npy.get(start..start.checked_add(len)?)?).ok()
+}
+
+/// Longest NPY header accepted, in bytes (NumPy writes about 120; its own reader refuses past
+/// 10,000 since 1.24 unless told otherwise).
+const MAX_NPY_HEADER_BYTES: usize = 10_000;
+
+/// NumPy writes a flat dict literal, `{'descr': '<f4', 'fortran_order': False, 'shape': (71, 3),
+/// }`. The NPY reader's grammar (py_literal, a PEG) backtracks exponentially on nested brackets:
+/// a 3.6 KB file whose header starts `{{{{{{…` ran for minutes (found by fuzzing,
+/// `tests/fixtures/fuzz/npz/`). Accept one dict with one level of parentheses and no lists
+/// (structured dtypes are not point clouds anyway).
+fn plain_header(header: &str) -> Result<(), String> {
+    if header.len() > MAX_NPY_HEADER_BYTES {
+        return Err(format!(
+            "is {} bytes, more than the {MAX_NPY_HEADER_BYTES} accepted",
+            header.len()
+        ));
+    }
+    let (mut braces, mut parens) = (0usize, 0i32);
+    for c in header.chars() {
+        match c {
+            '{' => braces += 1,
+            '(' => parens += 1,
+            ')' => parens -= 1,
+            '[' | ']' => return Err("holds a list (not a plain array header)".into()),
+            _ => {}
+        }
+        if braces > 1 || !(0..=1).contains(&parens) {
+            return Err("nests brackets (not a plain dict literal)".into());
+        }
+    }
+    if braces != 1 || header.matches('}').count() != 1 {
+        return Err("is not one dict literal".into());
+    }
+    Ok(())
+}
+
+/// Bytes an NPY header's `descr` and `shape` call for, or `None` when the header does not parse
+/// (the NPY reader then reports it).
+fn npy_declared_bytes(npy: &[u8]) -> Option<u128> {
+    let header = npy_header(npy)?;
     let descr = header.split("'descr':").nth(1)?.split('\'').nth(1)?;
     let item: u128 = descr
         .trim_start_matches(|c: char| !c.is_ascii_digit())
@@ -160,22 +201,28 @@ fn check_stored_shapes(bytes: &[u8]) -> Result<(), String> {
             continue;
         };
         let data = local + 30 + ln + le;
-        let (declared, holds) = if method == 0 {
-            let Some(npy) = bytes.get(data..data.saturating_add(size).min(bytes.len())) else {
-                continue;
-            };
-            (npy_declared_bytes(npy), size as u128)
-        } else {
-            let Some(stream) = bytes.get(data..data.saturating_add(compressed).min(bytes.len()))
-            else {
-                continue;
-            };
-            let most = (stream.len() as u128).saturating_mul(MAX_DEFLATE_RATIO);
-            (
-                npy_declared_bytes(&inflate_prefix(stream)),
-                most.min(size as u128),
-            )
+        let Some(stream) = bytes.get(data..data.saturating_add(compressed).min(bytes.len())) else {
+            continue;
         };
+        // The member's first bytes (inflated if deflated): the NPY magic, length and header.
+        let (head, holds) = if method == 0 {
+            let head = &stream[..stream.len().min(NPY_HEADER_PREFIX as usize)];
+            (head.to_vec(), size as u128)
+        } else {
+            let most = (stream.len() as u128).saturating_mul(MAX_DEFLATE_RATIO);
+            (inflate_prefix(stream), most.min(size as u128))
+        };
+        if head.starts_with(b"\x93NUMPY") {
+            let checked = npy_header(&head)
+                .ok_or_else(|| {
+                    format!("is cut short, not UTF-8 or longer than {MAX_NPY_HEADER_BYTES} bytes")
+                })
+                .and_then(plain_header);
+            if let Err(why) = checked {
+                return Err(format!("array {name}: its NPY header {why}"));
+            }
+        }
+        let declared = npy_declared_bytes(&head);
         if let Some(declared) = declared {
             if declared > holds {
                 return Err(format!(
