@@ -9,6 +9,7 @@ pub mod geometry;
 pub mod infer;
 pub mod model;
 pub mod packed_files;
+pub mod panic_guard;
 pub mod ranking;
 pub mod sim;
 pub mod train;

@@ -128,3 +128,31 @@ fn checkpoint_inputs_never_panic() {
     });
     check("checkpoint", n);
 }
+
+/// Each crash or hang file found by fuzzing (`tests/fixtures/fuzz/`), given to the real
+/// `taxposed info`: one line, naming the file, and a non-zero exit, within 10 s.
+#[test]
+fn fuzz_findings_get_one_error_line_from_the_real_binary() {
+    let mut ran = 0;
+    for target in ["mcap", "npz"] {
+        for input in files(&root().join("tests/fixtures/fuzz").join(target)) {
+            let start = Instant::now();
+            let o = std::process::Command::new(env!("CARGO_BIN_EXE_taxposed"))
+                .arg("info")
+                .arg(&input)
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success(), "{}: accepted", input.display());
+            assert_eq!(err.lines().count(), 1, "{}: {err}", input.display());
+            assert!(err.contains(&input.display().to_string()), "{err}");
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "{}",
+                input.display()
+            );
+            ran += 1;
+        }
+    }
+    assert!(ran > 0, "no fuzz findings kept");
+}

@@ -70,7 +70,7 @@ fn read_episode_unchecked(path: &Path, opts: &ReadOptions) -> Result<Episode, Ep
         Some("mcap") => mcap_read::read_mcap(path, opts),
         // ndarray-npy trusts the shape in each array's header; a crafted one can make it
         // panic (capacity overflow): turn that into an error naming the file.
-        Some("npz") => std::panic::catch_unwind(|| npz::read_npz(path)).unwrap_or_else(|_| {
+        Some("npz") => crate::panic_guard::catch_quietly(|| npz::read_npz(path)).unwrap_or_else(|| {
             Err(EpisodeError::file(
                 path,
                 EpisodeErrorKind::NotFormat {

@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
+use burn::store::RecordError;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -259,7 +260,10 @@ fn resume_state(manifest: &Manifest, dir: &Path, device: &Device) -> Result<Stat
         })?;
     let model = load_network(&config, &dir.join("model"), device)?;
     let optim_path = dir.join("optim.bpk");
-    let optim = adam(&train).load(&optim_path).map_err(|e| {
+    // burn-optim panics on a record whose tensors lack parameter ids (found by fuzzing).
+    let loaded = crate::panic_guard::catch_quietly(|| adam(&train).load(&optim_path))
+        .unwrap_or_else(|| Err(RecordError::Io("a tensor without a parameter id".into())));
+    let optim = loaded.map_err(|e| {
         TrainError::Setup(format!(
             "{}: optimizer state does not load: {e}",
             optim_path.display()
