@@ -367,6 +367,10 @@ pub fn decode_points(
         classes: class.map(|_| Vec::with_capacity(count)),
         dropped: 0,
     };
+    if count == 0 {
+        // No points, however many empty rows (2^29 rows of width 0 were a loop; found by fuzzing).
+        return Ok(out);
+    }
     for row in 0..grid.height {
         let row_start = row * grid.row_step;
         for col in 0..grid.width {
