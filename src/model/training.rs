@@ -479,13 +479,23 @@ pub fn load_network(
         });
     }
     let fresh = TaxPoseD::new(config, device);
-    let model = fresh
-        .try_load_file(&bpk)
-        .map_err(|e| ModelError::WeightsMismatch {
-            path: bpk.clone(),
-            config: config.name.clone(),
-            message: first_problem(&e.to_string()),
-        })?;
+    // burn panics on a tensor stored with an integer dtype where the network has a float one
+    // (found by fuzzing): that is a mismatch too.
+    let loaded = crate::panic_guard::catch_quietly(std::panic::AssertUnwindSafe(|| {
+        fresh.try_load_file(&bpk)
+    }))
+    .ok_or_else(|| ModelError::WeightsMismatch {
+        path: bpk.clone(),
+        config: config.name.clone(),
+        message:
+            "a stored tensor does not convert to the network's float parameters (wrong dtype?)"
+                .into(),
+    })?;
+    let model = loaded.map_err(|e| ModelError::WeightsMismatch {
+        path: bpk.clone(),
+        config: config.name.clone(),
+        message: first_problem(&e.to_string()),
+    })?;
     let mut check = WeightRange {
         tensors: 0,
         bad: None,
