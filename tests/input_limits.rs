@@ -4,28 +4,18 @@
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
-use taxposed::episode::limits::{MAX_CLOUD_POINTS, MAX_COORDINATE_M, MAX_FILE_BYTES};
+mod viz_support;
 
-fn weights(dir: &Path) -> PathBuf {
-    let shipped = taxposed::infer::Predictor::default_weights();
-    if shipped.is_file() {
-        return shipped;
-    }
-    let path = dir.join("random.bpk");
-    let config = taxposed::model::config::ModelConfig::cpu_default();
-    let p = taxposed::infer::Predictor::from_config(&config, 7);
-    taxposed::model::training::save_weights(p.network(), p.config(), &path).unwrap();
-    path
-}
+use taxposed::episode::limits::{MAX_CLOUD_POINTS, MAX_COORDINATE_M, MAX_FILE_BYTES};
 
 /// Run `viz ARGS --save DIR/out.rrd` and check the contract: exit 1, the last stderr line names
 /// `named` and contains `says`, nothing at `--save`, and it took under `limit`.
 fn refused(dir: &Path, args: &[&std::ffi::OsStr], named: &Path, says: &str, limit: Duration) {
     let out = dir.join("out.rrd");
-    let w = weights(dir);
+    let w = viz_support::weights_in(dir);
     let start = Instant::now();
     let o: Output = Command::new(env!("CARGO_BIN_EXE_viz"))
         .args(args)

@@ -3,6 +3,8 @@
 //! file on one `viz: skipped` line naming it, exit 1, and write a recording of the good ones
 //! that Rerun's decoder reads back; its peak memory (VmHWM) is printed and bounded.
 
+mod viz_support;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
@@ -91,18 +93,7 @@ fn viz_runs_through_a_thousand_mutated_episodes() {
         std::fs::write(&p, mutate(base, &mut rng)).unwrap();
         inputs.push(p);
     }
-    let weights = {
-        let shipped = taxposed::infer::Predictor::default_weights();
-        if shipped.is_file() {
-            shipped
-        } else {
-            let path = dir.path().join("random.bpk");
-            let config = taxposed::model::config::ModelConfig::cpu_default();
-            let p = taxposed::infer::Predictor::from_config(&config, 7);
-            taxposed::model::training::save_weights(p.network(), p.config(), &path).unwrap();
-            path
-        }
-    };
+    let weights = viz_support::weights_in(dir.path());
     let out = dir.path().join("good.rrd");
     let report = dir.path().join("report.json");
     let start = Instant::now();

@@ -7,6 +7,7 @@
 //! `TAXPOSED_SERVE_SHOTS=DIR` keeps the screenshots.
 
 mod browser_support;
+mod viz_support;
 
 use browser_support::{find_chromium, Browser, Shot};
 use std::io::{BufRead as _, BufReader};
@@ -18,20 +19,6 @@ use std::time::{Duration, Instant};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// Random weights of the CPU default config (what the scene looks like does not depend on
-/// training), or the shipped ones when present.
-fn weights(dir: &std::path::Path) -> PathBuf {
-    let shipped = taxposed::infer::Predictor::default_weights();
-    if shipped.is_file() {
-        return shipped;
-    }
-    let path = dir.join("random.bpk");
-    let config = taxposed::model::config::ModelConfig::cpu_default();
-    let p = taxposed::infer::Predictor::from_config(&config, 7);
-    taxposed::model::training::save_weights(p.network(), p.config(), &path).unwrap();
-    path
 }
 
 /// A port that was free a moment ago.
@@ -164,7 +151,7 @@ fn a_headless_browser_renders_the_served_recording_and_not_an_empty_server() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let w = weights(dir.path());
+    let w = viz_support::weights_in(dir.path());
     let (web_port, grpc_port) = (free_port(), free_port());
     let saved = dir.path().join("served.rrd");
     let episode = root().join("recordings/2racks.mcap");
@@ -222,7 +209,7 @@ fn a_headless_browser_renders_the_served_recording_and_not_an_empty_server() {
 #[test]
 fn a_taken_port_gets_one_line_and_exit_1_and_nothing_written() {
     let dir = tempfile::tempdir().unwrap();
-    let w = weights(dir.path());
+    let w = viz_support::weights_in(dir.path());
     let episode = root().join("recordings/1rack.mcap");
     for flag in ["--web-port", "--grpc-port"] {
         let taken = TcpListener::bind(("127.0.0.1", 0)).unwrap();
