@@ -11,6 +11,7 @@ use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::cloud_message::CloudMessage;
 use super::episode_json::{self, EpisodeMeta};
+use super::limits::MAX_RECORD_BYTES;
 use super::{
     foxglove_json, foxglove_proto, pointcloud2_cdr, Cloud, Episode, EpisodeError, EpisodeErrorKind,
     EpisodeKind, MeshObject, Meshes, Observation, ReadOptions,
@@ -28,8 +29,6 @@ pub const ANCHOR_MESH_TOPIC: &str = "/anchor/mesh";
 pub const ACTION_CLASS: i64 = 0;
 /// Class label of anchor points in `/scene/points`.
 pub const ANCHOR_CLASS: i64 = 1;
-
-use super::limits::MAX_RECORD_BYTES as RECORD_LIMIT_BYTES;
 
 struct ChannelInfo {
     topic: String,
@@ -60,7 +59,7 @@ fn stream_records(bytes: &[u8]) -> Streamed {
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
             .with_validate_chunk_crcs(true)
-            .with_record_length_limit(RECORD_LIMIT_BYTES),
+            .with_record_length_limit(MAX_RECORD_BYTES),
     );
     let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
     let mut out = Streamed {
@@ -209,7 +208,7 @@ fn first_bad_chunk(bytes: &[u8]) -> Option<(usize, String)> {
             else {
                 return bad("compressed size runs past the chunk".into());
             };
-            if declared > RECORD_LIMIT_BYTES as u64 {
+            if declared > MAX_RECORD_BYTES as u64 {
                 return bad(format!(
                     "declared uncompressed size {declared} bytes is too large"
                 ));
@@ -258,18 +257,14 @@ fn lengths_overrun(opcode: u8, data: &[u8]) -> Option<String> {
         let end = (at + 4).checked_add(len as usize)?;
         (end <= data.len()).then_some(end)
     }
-    let fields: &[&str] = match opcode {
+    // The record's name, the bytes of fixed fields before its first length prefix, and its
+    // prefixed fields.
+    let (record, mut at, fields): (&str, usize, &[&str]) = match opcode {
         // id u16, name, encoding, data (u32 length)
-        op::SCHEMA => &["name", "encoding", "data"],
+        op::SCHEMA => ("schema", 2, &["name", "encoding", "data"]),
         // id u16, schema_id u16, topic, message_encoding, metadata (u32 byte length)
-        op::CHANNEL => &["topic", "message_encoding", "metadata"],
+        op::CHANNEL => ("channel", 4, &["topic", "message_encoding", "metadata"]),
         _ => return None,
-    };
-    let mut at = if opcode == op::SCHEMA { 2 } else { 4 };
-    let record = if opcode == op::SCHEMA {
-        "schema"
-    } else {
-        "channel"
     };
     for field in fields {
         let Some(next) = prefixed(data, at) else {

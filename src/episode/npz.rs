@@ -125,8 +125,7 @@ fn plain_header(header: &str) -> Result<(), String> {
 
 /// Bytes an NPY header's `descr` and `shape` call for, or `None` when the header does not parse
 /// (the NPY reader then reports it).
-fn npy_declared_bytes(npy: &[u8]) -> Option<u128> {
-    let header = npy_header(npy)?;
+fn npy_declared_bytes(header: &str) -> Option<u128> {
     let descr = header.split("'descr':").nth(1)?.split('\'').nth(1)?;
     let item: u128 = descr
         .trim_start_matches(|c: char| !c.is_ascii_digit())
@@ -201,7 +200,9 @@ fn check_stored_shapes(bytes: &[u8]) -> Result<(), String> {
             continue;
         };
         let data = local + 30 + ln + le;
-        let Some(stream) = bytes.get(data..data.saturating_add(compressed).min(bytes.len())) else {
+        // A stored member holds its `size` bytes, a deflated one its `compressed` bytes.
+        let stored_len = if method == 0 { size } else { compressed };
+        let Some(stream) = bytes.get(data..data.saturating_add(stored_len).min(bytes.len())) else {
             continue;
         };
         // The member's first bytes (inflated if deflated): the NPY magic, length and header.
@@ -212,18 +213,16 @@ fn check_stored_shapes(bytes: &[u8]) -> Result<(), String> {
             let most = (stream.len() as u128).saturating_mul(MAX_DEFLATE_RATIO);
             (inflate_prefix(stream), most.min(size as u128))
         };
-        if head.starts_with(b"\x93NUMPY") {
-            let checked = npy_header(&head)
-                .ok_or_else(|| {
-                    format!("is cut short, not UTF-8 or longer than {MAX_NPY_HEADER_BYTES} bytes")
-                })
-                .and_then(plain_header);
-            if let Err(why) = checked {
-                return Err(format!("array {name}: its NPY header {why}"));
-            }
+        if !head.starts_with(b"\x93NUMPY") {
+            continue;
         }
-        let declared = npy_declared_bytes(&head);
-        if let Some(declared) = declared {
+        let header = npy_header(&head)
+            .ok_or_else(|| {
+                format!("is cut short, not UTF-8 or longer than {MAX_NPY_HEADER_BYTES} bytes")
+            })
+            .and_then(|h| plain_header(h).map(|()| h))
+            .map_err(|why| format!("array {name}: its NPY header {why}"))?;
+        if let Some(declared) = npy_declared_bytes(header) {
             if declared > holds {
                 return Err(format!(
                     "array {name} declares {declared} bytes of data but holds at most {holds}"
