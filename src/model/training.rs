@@ -481,21 +481,21 @@ pub fn load_network(
     let fresh = TaxPoseD::new(config, device);
     // burn panics on a tensor stored with an integer dtype where the network has a float one
     // (found by fuzzing): that is a mismatch too.
-    let loaded = crate::panic_guard::catch_quietly(std::panic::AssertUnwindSafe(|| {
+    let mismatch = |message: String| ModelError::WeightsMismatch {
+        path: bpk.clone(),
+        config: config.name.clone(),
+        message,
+    };
+    let model = crate::panic_guard::catch_quietly(std::panic::AssertUnwindSafe(|| {
         fresh.try_load_file(&bpk)
     }))
-    .ok_or_else(|| ModelError::WeightsMismatch {
-        path: bpk.clone(),
-        config: config.name.clone(),
-        message:
+    .ok_or_else(|| {
+        mismatch(
             "a stored tensor does not convert to the network's float parameters (wrong dtype?)"
                 .into(),
-    })?;
-    let model = loaded.map_err(|e| ModelError::WeightsMismatch {
-        path: bpk.clone(),
-        config: config.name.clone(),
-        message: first_problem(&e.to_string()),
-    })?;
+        )
+    })?
+    .map_err(|e| mismatch(first_problem(&e.to_string())))?;
     let mut check = WeightRange {
         tensors: 0,
         bad: None,

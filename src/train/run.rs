@@ -240,24 +240,22 @@ struct State {
     window: LogWindow,
 }
 
+/// One configuration stored in a checkpoint's manifest; the error names the directory and `what`.
+fn from_manifest<T: serde::de::DeserializeOwned>(
+    value: &serde_json::Value,
+    what: &str,
+    dir: &Path,
+) -> Result<T, TrainError> {
+    serde_json::from_value(value.clone())
+        .map_err(|e| TrainError::Setup(format!("{}: {what} in the manifest: {e}", dir.display())))
+}
+
 /// Load a checkpoint directory as `train --resume` does: the model and training configs from
 /// its manifest, the network weights (`model.bpk` + `model.json`) and the optimiser state
 /// (`optim.bpk`). Every failure names the file.
 fn resume_state(manifest: &Manifest, dir: &Path, device: &Device) -> Result<State, TrainError> {
-    let config: ModelConfig =
-        serde_json::from_value(manifest.model_config.clone()).map_err(|e| {
-            TrainError::Setup(format!(
-                "{}: model config in the manifest: {e}",
-                dir.display()
-            ))
-        })?;
-    let train: TrainConfig =
-        serde_json::from_value(manifest.train_config.clone()).map_err(|e| {
-            TrainError::Setup(format!(
-                "{}: train config in the manifest: {e}",
-                dir.display()
-            ))
-        })?;
+    let config: ModelConfig = from_manifest(&manifest.model_config, "model config", dir)?;
+    let train: TrainConfig = from_manifest(&manifest.train_config, "train config", dir)?;
     let model = load_network(&config, &dir.join("model"), device)?;
     let optim_path = dir.join("optim.bpk");
     // burn-optim panics on a record whose tensors lack parameter ids (found by fuzzing).

@@ -151,10 +151,7 @@ impl Recording {
                     Some(target) => {
                         let temp = temp_beside(target)?;
                         let file = rerun::sink::FileSink::new(temp.to_path_buf()).map_err(|e| {
-                            OutputError::Open {
-                                what: format!("save {}", target.display()),
-                                source: e.into(),
-                            }
+                            open_err(&format!("save {}", target.display()))(e.into())
                         })?;
                         let stream = builder(recording_name)
                             .set_sinks((file, grpc))

@@ -48,8 +48,8 @@ fn run() -> Result<ExitCode> {
     let recording = Recording::open(&config.output, &recording_name)?;
     let result = pipeline::run(&stages, &config.inputs, &recording, config.samples)?;
 
-    let wrote_any = !result.episodes.is_empty();
     let n_episodes = result.episodes.len();
+    let wrote_any = n_episodes > 0;
     let mut serving = None;
     if wrote_any {
         recording.send_blueprint(&pipeline::layout(
@@ -59,11 +59,7 @@ fn run() -> Result<ExitCode> {
         ))?;
         let finished = recording.finish()?;
         if let Some(path) = &finished.saved {
-            eprintln!(
-                "viz: wrote {} ({} episodes)",
-                path.display(),
-                result.episodes.len()
-            );
+            eprintln!("viz: wrote {} ({} episodes)", path.display(), n_episodes);
         }
         serving = finished.serving;
     } else {
