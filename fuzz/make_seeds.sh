@@ -4,7 +4,8 @@
 # records). Then assembles the fuzzer's input directories fuzz/corpus/<target>/ (not committed)
 # from those seeds, the reader fixtures in tests/fixtures/ (written by Python's mcap, numpy and a
 # PLY writer) and the crash files in tests/fixtures/fuzz/. Run after `cargo build --release`
-# (the main crate); `--corpus-only` skips regenerating the seeds.
+# (the main crate) and `cargo afl build --release` here (for fuzz/target/release/unchunk);
+# `--corpus-only` skips regenerating the seeds.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TAXPOSED=target/release/taxposed
@@ -24,11 +25,12 @@ S=fuzz/seeds
 C=fuzz/corpus
 assemble() {
     rm -rf "$C"
-    mkdir -p "$C"/{mcap,ply,npz,weights,checkpoint}
+    mkdir -p "$C"/{mcap,ply,npz,weights,checkpoint,viz}
     cp tests/fixtures/*.mcap "$C/mcap/"
     cp tests/fixtures/*.ply "$C/ply/"
     cp tests/fixtures/*.npz "$C/npz/"
-    for t in mcap ply npz weights checkpoint; do
+    cp "$S/mcap/gen-2racks.mcap" "$C/viz/"
+    for t in mcap ply npz weights checkpoint viz; do
         for d in "$S/$t" "tests/fixtures/fuzz/$t"; do
             if [ -d "$d" ] && [ -n "$(ls -A "$d")" ]; then cp "$d"/* "$C/$t/"; fi
         done
@@ -37,11 +39,16 @@ assemble() {
 }
 if [ "${1:-}" = "--corpus-only" ]; then assemble; exit 0; fi
 rm -rf "$S"
-mkdir -p "$S"/{mcap,weights,checkpoint}
+mkdir -p "$S"/{mcap,weights,checkpoint,viz}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 "$TAXPOSED" gen --racks 2 --episodes 1 --seed 7 --out "$work/gen" >/dev/null
 cp "$work/gen/"*.mcap "$S/mcap/gen-2racks.mcap"
+# The viz target's seeds: episodes without chunks (a chunk's CRC stops nearly every mutation
+# inside it at the reader), so mutations reach the model, the oracle and the logging.
+for f in "$S/mcap/gen-2racks.mcap" tests/fixtures/{json_zstd,proto_lz4,ros2_none,scene_points}.mcap; do
+    fuzz/target/release/unchunk "$f" "$S/viz/$(basename "$f" .mcap)-unchunked.mcap"
+done
 # A network as small as the config allows (fuzz/micro.json), trained 2 steps: real weights, a
 # real checkpoint.
 "$TAXPOSED" train --config fuzz/micro.json --steps 2 --stage1-steps 1 --out "$work/run" --quiet >/dev/null

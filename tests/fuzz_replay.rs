@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+mod viz_support;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -127,6 +128,37 @@ fn checkpoint_inputs_never_panic() {
         )
     });
     check("checkpoint", n);
+}
+
+/// The `viz` target's inputs (`fuzz/src/bin/viz.rs`: reader, model, oracle, logging), given to
+/// the real `viz` in one run: it never panics, logs every episode it can read and finishes in
+/// bounded time. Its seeds are all readable episodes; a finding kept later may be refused (one
+/// `skipped` line, exit 1).
+#[test]
+fn viz_inputs_run_end_to_end_through_the_real_binary() {
+    let mut inputs = files(&root().join("fuzz/seeds/viz"));
+    inputs.extend(files(&root().join("tests/fixtures/fuzz/viz")));
+    assert!(!inputs.is_empty(), "no viz inputs");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.rrd");
+    let start = Instant::now();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_viz"))
+        .args(&inputs)
+        .args(["--samples", "2", "--weights"])
+        .arg(viz_support::weights_in(dir.path()))
+        .arg("--save")
+        .arg(&out)
+        .env_remove("RERUN")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(matches!(o.status.code(), Some(0 | 1)), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let skipped = err.lines().filter(|l| l.starts_with("viz: skipped")).count();
+    let seeds = files(&root().join("fuzz/seeds/viz")).len();
+    assert!(skipped <= inputs.len() - seeds, "a seed was skipped: {err}");
+    assert!(out.is_file(), "no recording: {err}");
+    assert!(start.elapsed() < Duration::from_secs(120), "{:?}", start.elapsed());
 }
 
 /// Each crash or hang file found by fuzzing (`tests/fixtures/fuzz/`), given to the real

@@ -9,7 +9,9 @@ use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 mod viz_support;
 
-use taxposed::episode::limits::{MAX_CLOUD_POINTS, MAX_COORDINATE_M, MAX_FILE_BYTES};
+use taxposed::episode::limits::{
+    MAX_CLOUD_POINTS, MAX_COORDINATE_M, MAX_FILE_BYTES, MAX_MESH_ELEMENTS, MAX_RECORD_BYTES,
+};
 
 /// Run `viz ARGS --save DIR/out.rrd` and check the contract: exit 1, the last stderr line names
 /// `named` and contains `says`, nothing at `--save`, and it took under `limit`.
@@ -209,6 +211,67 @@ fn a_64_byte_message_that_claims_2_pow_32_points_is_refused_without_allocating()
         &[path.as_os_str()],
         &path,
         "point data has 64 bytes",
+        Duration::from_secs(60),
+    );
+}
+
+#[test]
+fn a_message_one_byte_past_the_limit_is_refused() {
+    // An MCAP file of a header and one top-level message record of MAX_RECORD_BYTES + 1 bytes,
+    // all present in the file (a sparse run of zeros), so the file stays under the file limit
+    // and it is the record's own length that is refused.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("big-message.mcap");
+    let mut bytes = b"\x89MCAP0\r\n".to_vec();
+    let mut header = Vec::new();
+    for s in ["", "input_limits"] {
+        header.extend_from_slice(&(s.len() as u32).to_le_bytes());
+        header.extend_from_slice(s.as_bytes());
+    }
+    bytes.push(0x01);
+    bytes.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(&header);
+    let message_len = MAX_RECORD_BYTES as u64 + 1;
+    bytes.push(0x05);
+    bytes.extend_from_slice(&message_len.to_le_bytes());
+    let mut f = std::fs::File::create(&path).unwrap();
+    f.write_all(&bytes).unwrap();
+    let len = bytes.len() as u64 + message_len;
+    f.set_len(len).unwrap();
+    drop(f);
+    assert!(len < MAX_FILE_BYTES);
+    refused(
+        dir.path(),
+        &[path.as_os_str()],
+        &path,
+        &format!("over a limit: a record (opcode 0x05) of {message_len} bytes, more than the {MAX_RECORD_BYTES} accepted"),
+        Duration::from_secs(60),
+    );
+}
+
+#[test]
+fn a_mesh_one_triangle_past_the_limit_is_refused() {
+    // The example episode with its mug mesh grown to MAX_MESH_ELEMENTS + 1 triangles (valid
+    // indices, so only the size is wrong), written by the library's MCAP writer.
+    let dir = tempfile::tempdir().unwrap();
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/2racks.mcap");
+    let mut episode =
+        taxposed::episode::read_episode(&example, &Default::default()).expect("the example");
+    let mug = &mut episode.meshes.action[0];
+    let part = mug.part.clone();
+    let first = mug.triangles[0];
+    mug.triangles.resize(MAX_MESH_ELEMENTS + 1, first);
+    let path = dir.path().join("big-mesh.mcap");
+    episode.source = path.clone();
+    taxposed::episode::mcap_write::write_mcap(&path, &episode).unwrap();
+    refused(
+        dir.path(),
+        &[path.as_os_str()],
+        &path,
+        &format!(
+            "[mesh {part}]: over a limit: {} vertices or triangles, more than the {MAX_MESH_ELEMENTS}",
+            MAX_MESH_ELEMENTS + 1
+        ),
         Duration::from_secs(60),
     );
 }

@@ -52,6 +52,8 @@ struct Streamed {
     stopped_by: Option<String>,
     /// Whether the DataEnd record was reached.
     data_end: bool,
+    /// A record longer than [`MAX_RECORD_BYTES`] stopped the stream: the file is refused.
+    over_limit: Option<String>,
 }
 
 fn stream_records(bytes: &[u8]) -> Streamed {
@@ -67,6 +69,7 @@ fn stream_records(bytes: &[u8]) -> Streamed {
         messages: Vec::new(),
         stopped_by: None,
         data_end: false,
+        over_limit: None,
     };
     let mut rest = bytes;
     while let Some(event) = reader.next_event() {
@@ -136,6 +139,12 @@ fn stream_records(bytes: &[u8]) -> Streamed {
                         break;
                     }
                 }
+            }
+            Err(mcap::McapError::RecordTooLarge { opcode, len }) => {
+                out.over_limit = Some(format!(
+                    "a record (opcode {opcode:#04x}) of {len} bytes, more than the {MAX_RECORD_BYTES} accepted"
+                ));
+                break;
             }
             Err(e) => {
                 out.stopped_by = Some(e.to_string());
@@ -500,6 +509,9 @@ pub fn read_mcap(path: &Path, opts: &ReadOptions) -> Result<Episode, EpisodeErro
         )
     })?;
 
+    if let Some(over) = streamed.over_limit {
+        return Err(EpisodeError::file(path, EpisodeErrorKind::OverLimit(over)));
+    }
     if let Some((_, why)) = bad_chunk {
         if streamed.stopped_by.is_some() || !streamed.data_end {
             streamed.stopped_by = Some(why);
