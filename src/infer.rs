@@ -6,7 +6,7 @@
 //! (Contract shared by `viz`, `eval` and `train`; the model issue implements [`Predictor`].)
 
 use crate::episode::{Cloud, Observation};
-use crate::geometry::farthest_point::farthest_point_indices;
+use crate::geometry::farthest_point::{farthest_point_indices, farthest_point_indices_spaced};
 use crate::geometry::push_out::{push_out_all, PushOut};
 use crate::model::config::LatentPick;
 use crate::model::gumbel::{gumbel_hard, gumbel_noise, one_hot};
@@ -308,15 +308,20 @@ impl Predictor {
     fn prepare(&self, obs: &Observation) -> Result<Prepared, ModelError> {
         check_cloud(&obs.action, "action")?;
         check_cloud(&obs.anchor, "anchor")?;
-        let (n, m) = (self.config.points_action, self.config.points_anchor);
-        let pick = |c: &Cloud, k: usize| -> Vec<Point3<f32>> {
-            farthest_point_indices(&c.points_m, k)
-                .into_iter()
-                .map(|i| c.points_m[i])
-                .collect()
+        let pick = |c: &Cloud, idx: Vec<usize>| -> Vec<Point3<f32>> {
+            idx.into_iter().map(|i| c.points_m[i]).collect()
         };
-        let action_m = pick(&obs.action, n);
-        let anchor_m = pick(&obs.anchor, m);
+        let n = self.config.points_action;
+        let action_m = pick(&obs.action, farthest_point_indices(&obs.action.points_m, n));
+        let anchor_idx = match self.config.anchor_spacing_m {
+            Some(spacing_m) => {
+                let (fewest, most) = self.config.anchor_points_range();
+                farthest_point_indices_spaced(&obs.anchor.points_m, spacing_m as f32, fewest, most)
+            }
+            None => farthest_point_indices(&obs.anchor.points_m, self.config.points_anchor),
+        };
+        let anchor_m = pick(&obs.anchor, anchor_idx);
+        let m = anchor_m.len();
         let mut c = Vector3::<f64>::zeros();
         for p in &anchor_m {
             c += p.coords.cast::<f64>();
@@ -359,7 +364,7 @@ impl Predictor {
         let t0 = Instant::now();
         let prep = self.prepare(observation)?;
         let prepare_ms = ms(t0);
-        let (n, m) = (self.config.points_action, self.config.points_anchor);
+        let (n, m) = (self.config.points_action, prep.anchor_m.len());
 
         let t1 = Instant::now();
         let prior = self
@@ -505,13 +510,13 @@ impl Predictor {
                 self.config.variant.as_str()
             )));
         }
-        let (n, m) = (self.config.points_action, self.config.points_anchor);
+        let prep = self.prepare(observation)?;
+        let (n, m) = (self.config.points_action, prep.anchor_m.len());
         if let Some((i, j)) = latents.iter().find(|(i, j)| *i >= n || *j >= m) {
             return Err(ModelError::BadInput(format!(
                 "latent ({i}, {j}) is out of range for {n} action and {m} anchor points"
             )));
         }
-        let prep = self.prepare(observation)?;
         let mut out = Vec::with_capacity(latents.len());
         for chunk in latents.chunks(batch.max(1)) {
             let b = chunk.len();

@@ -234,6 +234,11 @@ fn the_shipped_predictor_conjugates_every_cross_pose_from_raw_clouds() {
     for trial in 0..3 {
         let (ta, tb) = (random_rigid(&mut rng), random_rigid(&mut rng));
         let y = predictor.predict(&moved(&obs, &ta, &tb), k, 4).unwrap();
+        assert_eq!(
+            x.anchor_points_m.len(),
+            y.anchor_points_m.len(),
+            "trial {trial}: the anchor was downsampled to another number of points"
+        );
         let dp = max_abs(&x.prior_action, &y.prior_action)
             .max(max_abs(&x.prior_anchor, &y.prior_anchor));
         assert!(dp <= 1e-5, "trial {trial}: prior moved by {dp}");

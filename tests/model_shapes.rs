@@ -259,3 +259,37 @@ fn fine_tuning_may_change_the_recipe_but_not_the_network() {
     };
     assert!(!dgcnn.same_network_as(&shipped));
 }
+
+#[test]
+fn the_anchor_is_seen_at_one_density_whatever_the_number_of_racks() {
+    // The shipped configuration samples the anchor by spacing: a 1-rack anchor gets about half
+    // the points of a 2-rack one and a 3-rack anchor about 1.5 times, within the configured
+    // range; with the spacing off (the paper) every anchor gets exactly `points_anchor`.
+    let shipped = Predictor::load(&Predictor::default_weights()).unwrap();
+    let config = shipped.config().clone();
+    let (fewest, most) = config.anchor_points_range();
+    let mut fixed_config = config.clone();
+    fixed_config.anchor_spacing_m = None;
+    let fixed = Predictor::from_network(shipped.network().clone(), fixed_config);
+    let mut counts = Vec::new();
+    for racks in 1..=3 {
+        let mut per_scene = Vec::new();
+        for seed in 0..4 {
+            let episode =
+                taxposed::sim::episode_for(racks, 7000 + seed, taxposed::sim::Split::Test).unwrap();
+            let p = shipped.predict(&episode.observation, 1, 0).unwrap();
+            let n = p.anchor_points_m.len();
+            assert!((fewest..=most).contains(&n), "{n} anchor points");
+            assert_eq!(p.prior_anchor.len(), n);
+            assert_eq!(p.samples[0].weights_anchor.len(), n);
+            let q = fixed.predict(&episode.observation, 1, 0).unwrap();
+            assert_eq!(q.anchor_points_m.len(), config.points_anchor);
+            per_scene.push(n as f64);
+        }
+        counts.push(per_scene.iter().sum::<f64>() / per_scene.len() as f64);
+    }
+    let (one, two, three) = (counts[0], counts[1], counts[2]);
+    assert!((0.35..0.65).contains(&(one / two)), "{counts:?}");
+    assert!((1.2..1.8).contains(&(three / two)), "{counts:?}");
+    assert!((150.0..240.0).contains(&two), "{counts:?}");
+}

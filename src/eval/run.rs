@@ -156,6 +156,24 @@ impl EvalModel {
     }
 }
 
+impl EvalModel {
+    /// For a model whose configuration samples the anchor by spacing
+    /// (`anchor_spacing_m`): the same weights with exactly `points_anchor` anchor points, as
+    /// in the paper (its "(fixed N_B)" ablation row); `None` otherwise.
+    pub fn with_fixed_anchor_points(&self) -> Option<Self> {
+        let config = self.predictor.config();
+        config.anchor_spacing_m?;
+        let mut config = config.clone();
+        config.anchor_spacing_m = None;
+        Some(Self {
+            label: format!("{} (fixed N_B)", self.label),
+            weights: self.weights.clone(),
+            weights_sha256: self.weights_sha256.clone(),
+            predictor: Predictor::from_network(self.predictor.network().clone(), config),
+        })
+    }
+}
+
 /// The table label of a variant: `TAX-PoseD (learned prior)`, `TAX-PoseD (uniform prior)`,
 /// `TAX-Pose`.
 pub fn variant_label(variant: Variant) -> &'static str {

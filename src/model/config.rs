@@ -104,6 +104,12 @@ impl Default for PushOutConfig {
     }
 }
 
+/// The `cpu-equi` presets' inference anchor spacing, metres: the median FPS radius of a 2-rack
+/// observed anchor at 192 points, the density the network trains at (`cargo bench --bench
+/// anchor_spacing`: quartiles 0.0198 / 0.0206 / 0.0212 m on 100 scenes; 1 rack 0.0145, 3 racks
+/// 0.0251). At this spacing 1 / 2 / 3-rack anchors get a median of 98 / 193 / 277 points.
+pub const CPU_EQUI_ANCHOR_SPACING_M: f64 = 0.0206;
+
 /// All sizes of the network. Point counts are per object; widths are feature channels.
 #[derive(Config, Debug, PartialEq)]
 pub struct ModelConfig {
@@ -164,6 +170,13 @@ pub struct ModelConfig {
     /// How inference picks p_A; `None`: [`LatentPick::Sample`] (the paper). An inference
     /// setting only: training is unchanged.
     pub action_latent: Option<LatentPick>,
+    /// Inference: the observed anchor is farthest-point sampled down to this spacing, metres
+    /// (between [`ModelConfig::anchor_points_range`]), instead of to exactly `points_anchor`
+    /// points, so that the network sees the anchor at the density it was trained at whatever
+    /// the number of racks. The value is the FPS radius at `points_anchor` points on the
+    /// training scenes (measured by `cargo bench --bench sim -- spacing`). `None`: exactly
+    /// `points_anchor` (the paper). Training is unchanged.
+    pub anchor_spacing_m: Option<f64>,
 }
 
 /// How inference picks a latent point from p(z|X).
@@ -178,6 +191,12 @@ pub enum LatentPick {
 }
 
 impl ModelConfig {
+    /// The fewest and most anchor points inference takes with [`Self::anchor_spacing_m`]:
+    /// `max(k, points_anchor / 4)` and `4 · points_anchor`.
+    pub fn anchor_points_range(&self) -> (usize, usize) {
+        (self.k.max(self.points_anchor / 4), 4 * self.points_anchor)
+    }
+
     /// The paper's architecture at CPU sizes (`cpu-small`, shipped until session 4, now in
     /// `assets/cpu-small/`), chosen by measurement
     /// on this project's 2-core machine: 160 points per object, width 96, k 12, edge
@@ -214,6 +233,7 @@ impl ModelConfig {
             push_out: None,
             anchor_flow: None,
             action_latent: None,
+            anchor_spacing_m: None,
         }
     }
 
@@ -221,7 +241,9 @@ impl ModelConfig {
     /// C = 32 channels (the yardstick's), 128 action and 192 anchor points (two racks share the
     /// anchor budget), width 128, k 16, softplus weights, the mean-distance loss in decimetres,
     /// action-only Procrustes and losses (`anchor_flow: false`) and the collision-aware push at
-    /// 14 mm ([`PushOutConfig::wide`]). (The first shipped run used the dual flow: `assets/cpu-equi-dual/taxposed.json`.)
+    /// 14 mm ([`PushOutConfig::wide`]). At inference the anchor is sampled by spacing,
+    /// [`CPU_EQUI_ANCHOR_SPACING_M`]. (The first shipped run used the dual flow:
+    /// `assets/cpu-equi-dual/taxposed.json`.)
     pub fn cpu_equi() -> Self {
         Self {
             name: "cpu-equi".into(),
@@ -240,6 +262,7 @@ impl ModelConfig {
             pose_loss: Some(PoseLossForm::MeanDistanceDm),
             push_out: Some(PushOutConfig::wide()),
             anchor_flow: Some(false),
+            anchor_spacing_m: Some(CPU_EQUI_ANCHOR_SPACING_M),
             ..Self::cpu_default()
         }
     }
@@ -270,6 +293,7 @@ impl ModelConfig {
             push_out: None,
             anchor_flow: None,
             action_latent: None,
+            anchor_spacing_m: None,
         }
     }
 
@@ -299,6 +323,7 @@ impl ModelConfig {
             push_out: None,
             anchor_flow: None,
             action_latent: None,
+            anchor_spacing_m: None,
         }
     }
 
@@ -323,8 +348,8 @@ impl ModelConfig {
 
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
-    /// `anchor_flow`, `action_latent`), which change the loss, the Procrustes pairs or the inference
-    /// post-processing and no tensor's shape or role. Used by `train --init` to fine-tune with
+    /// `anchor_flow`, `action_latent`, `anchor_spacing_m`), which change the loss, the Procrustes
+    /// pairs or the inference pre- and post-processing and no tensor's shape or role. Used by `train --init` to fine-tune with
     /// another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
         let mut recipe_free = other.clone();
@@ -333,6 +358,7 @@ impl ModelConfig {
         recipe_free.push_out = self.push_out;
         recipe_free.anchor_flow = self.anchor_flow;
         recipe_free.action_latent = self.action_latent;
+        recipe_free.anchor_spacing_m = self.anchor_spacing_m;
         &recipe_free == self
     }
 

@@ -51,6 +51,10 @@ pub struct EvalArgs {
     /// (p_B still sampled; same weights): the "(p_A at mode)" rows.
     #[arg(long)]
     pub with_action_mode: bool,
+    /// Also evaluate each model that samples its anchor by spacing (`anchor_spacing_m`) with
+    /// exactly `points_anchor` anchor points instead (same weights): the "(fixed N_B)" rows.
+    #[arg(long)]
+    pub with_fixed_anchor_points: bool,
     /// Also run the latent sweep (p_B over every anchor point, p_A at the mode of p(z_A|X)) on
     /// every scene for the learned-prior models, and add its means to the table: success under
     /// the learned prior, under a uniform prior with the same decoder, and whether any latent
@@ -91,8 +95,14 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             None
         };
+        let fixed_anchor = if args.with_fixed_anchor_points {
+            model.with_fixed_anchor_points()
+        } else {
+            None
+        };
         models.push(model);
         models.extend(action_mode);
+        models.extend(fixed_anchor);
         models.extend(uniform);
         models.extend(ablations);
     }
