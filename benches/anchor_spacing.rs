@@ -23,11 +23,13 @@ fn main() {
     let scenes = flags.get("--scenes", 100) as usize;
     let seed = flags.get("--seed", 5000);
     let shipped = Predictor::load(&Predictor::default_weights()).ok();
-    let shipped_points = shipped.as_ref().map_or(192, |p| p.config().points_anchor as u64);
-    let points = flags.get("--points", shipped_points) as usize;
-    let range = shipped
+    let shipped_points = shipped
         .as_ref()
-        .map_or((points / 4, 4 * points), |p| p.config().anchor_points_range());
+        .map_or(192, |p| p.config().points_anchor as u64);
+    let points = flags.get("--points", shipped_points) as usize;
+    let range = shipped.as_ref().map_or((points / 4, 4 * points), |p| {
+        p.config().anchor_points_range()
+    });
     println!(
         "anchor spacing bench: FPS radius of the observed anchor at {points} points, {scenes} scenes per rack count from seed {seed}"
     );
@@ -71,7 +73,9 @@ fn main() {
     for (r, per_rack) in clouds.iter().enumerate() {
         let mut counts: Vec<f64> = per_rack
             .iter()
-            .map(|c| farthest_point_indices_spaced(c, median_2 as f32, range.0, range.1).len() as f64)
+            .map(|c| {
+                farthest_point_indices_spaced(c, median_2 as f32, range.0, range.1).len() as f64
+            })
             .collect();
         counts.sort_by(f64::total_cmp);
         println!(

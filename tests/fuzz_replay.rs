@@ -154,11 +154,18 @@ fn viz_inputs_run_end_to_end_through_the_real_binary() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(matches!(o.status.code(), Some(0 | 1)), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    let skipped = err.lines().filter(|l| l.starts_with("viz: skipped")).count();
+    let skipped = err
+        .lines()
+        .filter(|l| l.starts_with("viz: skipped"))
+        .count();
     let seeds = files(&root().join("fuzz/seeds/viz")).len();
     assert!(skipped <= inputs.len() - seeds, "a seed was skipped: {err}");
     assert!(out.is_file(), "no recording: {err}");
-    assert!(start.elapsed() < Duration::from_secs(120), "{:?}", start.elapsed());
+    assert!(
+        start.elapsed() < Duration::from_secs(120),
+        "{:?}",
+        start.elapsed()
+    );
 }
 
 /// Each crash or hang file found by fuzzing (`tests/fixtures/fuzz/`), given to the real

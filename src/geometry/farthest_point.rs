@@ -153,10 +153,14 @@ mod tests {
     fn cloud(n: usize, size_m: f32, seed: u64) -> Vec<Point3<f32>> {
         let mut x = seed;
         let mut next = move || {
-            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (x >> 40) as f32 / (1u64 << 24) as f32 * size_m
         };
-        (0..n).map(|_| Point3::new(next(), next(), next())).collect()
+        (0..n)
+            .map(|_| Point3::new(next(), next(), next()))
+            .collect()
     }
 
     #[test]
@@ -174,7 +178,10 @@ mod tests {
         }
         // …and every point of the cloud is within the spacing of one of them.
         for p in &pts {
-            let d = idx.iter().map(|&i| (pts[i] - p).norm()).fold(f32::MAX, f32::min);
+            let d = idx
+                .iter()
+                .map(|&i| (pts[i] - p).norm())
+                .fold(f32::MAX, f32::min);
             assert!(d < spacing_m, "a point {d} m from every chosen one");
         }
         // The radius after that many points is below the spacing; one point fewer, not.
@@ -186,20 +193,33 @@ mod tests {
     fn spaced_sampling_keeps_the_density_of_a_larger_cloud() {
         let one = cloud(1000, 0.2, 2);
         let mut two = one.clone();
-        two.extend(cloud(1000, 0.2, 3).iter().map(|p| p + nalgebra::Vector3::new(1.0, 0.0, 0.0)));
+        two.extend(
+            cloud(1000, 0.2, 3)
+                .iter()
+                .map(|p| p + nalgebra::Vector3::new(1.0, 0.0, 0.0)),
+        );
         let spacing_m = farthest_point_radius_m(&one, 96);
         let n_one = farthest_point_indices_spaced(&one, spacing_m, 1, 10_000).len();
         let n_two = farthest_point_indices_spaced(&two, spacing_m, 1, 10_000).len();
         assert!((90..=100).contains(&n_one), "{n_one}");
-        assert!((170..=210).contains(&n_two), "{n_two} points for twice the cloud");
+        assert!(
+            (170..=210).contains(&n_two),
+            "{n_two} points for twice the cloud"
+        );
     }
 
     #[test]
     fn spaced_sampling_keeps_its_bounds_and_ignores_rigid_motions() {
         let pts = cloud(500, 0.3, 4);
         assert_eq!(farthest_point_indices_spaced(&pts, 10.0, 24, 100).len(), 24);
-        assert_eq!(farthest_point_indices_spaced(&pts, 1e-6, 24, 100).len(), 100);
-        assert_eq!(farthest_point_indices_spaced(&pts[..3], 1e-6, 8, 100).len(), 8);
+        assert_eq!(
+            farthest_point_indices_spaced(&pts, 1e-6, 24, 100).len(),
+            100
+        );
+        assert_eq!(
+            farthest_point_indices_spaced(&pts[..3], 1e-6, 8, 100).len(),
+            8
+        );
         assert!(farthest_point_indices_spaced(&[], 0.01, 8, 100).is_empty());
         let motion = nalgebra::Isometry3::new(
             nalgebra::Vector3::new(0.4, -1.2, 0.3),
