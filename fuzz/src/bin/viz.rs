@@ -58,5 +58,9 @@ fn main() {
         }
         rec.flush_blocking().ok();
         let _ = storage.drain_as_bytes();
+        // Without this, rerun 0.36.3 keeps a dropped memory recording's two threads alive (the
+        // storage and the sink hold each other): over thousands of inputs in AFL's persistent
+        // loop they exhausted the 4 GB address-space limit and aborted.
+        rec.disconnect();
     });
 }
