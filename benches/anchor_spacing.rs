@@ -11,6 +11,7 @@ mod common;
 
 use taxposed::geometry::farthest_point::{farthest_point_indices_spaced, farthest_point_radius_m};
 use taxposed::infer::Predictor;
+use taxposed::model::ModelConfig;
 use taxposed::sim::episode_gen::episode_for;
 use taxposed::sim::Split;
 
@@ -22,14 +23,13 @@ fn main() {
     let flags = common::Flags::from_env();
     let scenes = flags.get("--scenes", 100) as usize;
     let seed = flags.get("--seed", 5000);
-    let shipped = Predictor::load(&Predictor::default_weights()).ok();
-    let shipped_points = shipped
-        .as_ref()
-        .map_or(192, |p| p.config().points_anchor as u64);
-    let points = flags.get("--points", shipped_points) as usize;
-    let range = shipped.as_ref().map_or((points / 4, 4 * points), |p| {
-        p.config().anchor_points_range()
-    });
+    // The shipped configuration (the `cpu-equi` preset where no weights are shipped), with
+    // `--points` as its `points_anchor`.
+    let mut config = Predictor::load(&Predictor::default_weights())
+        .map(|p| p.config().clone())
+        .unwrap_or_else(|_| ModelConfig::cpu_equi());
+    config.points_anchor = flags.get("--points", config.points_anchor as u64) as usize;
+    let (points, range) = (config.points_anchor, config.anchor_points_range());
     println!(
         "anchor spacing bench: FPS radius of the observed anchor at {points} points, {scenes} scenes per rack count from seed {seed}"
     );

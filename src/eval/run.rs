@@ -20,7 +20,7 @@ use crate::eval::metrics::{
 use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
 use crate::infer::Predictor;
 use crate::model::config::LatentPick;
-use crate::model::{ModelError, Variant};
+use crate::model::{ModelConfig, ModelError, Variant};
 use crate::ranking::{plausibility, Plausibility};
 use crate::sim::{episode_with_pose, MugPose, Oracle, SimError, Split};
 use crate::viz::sweep::{decode_sweep, SweepMode};
@@ -132,12 +132,7 @@ impl EvalModel {
         }
         let mut config = config.clone();
         config.action_latent = Some(LatentPick::Mode);
-        Some(Self {
-            label: format!("{} (p_A at mode)", self.label),
-            weights: self.weights.clone(),
-            weights_sha256: self.weights_sha256.clone(),
-            predictor: Predictor::from_network(self.predictor.network().clone(), config),
-        })
+        Some(self.same_network_with("p_A at mode", config))
     }
 
     /// For a model whose configuration has the collision-aware push on: the same weights with
@@ -147,16 +142,9 @@ impl EvalModel {
         config.push_out?;
         let mut config = config.clone();
         config.push_out = None;
-        Some(Self {
-            label: format!("{} (no push)", self.label),
-            weights: self.weights.clone(),
-            weights_sha256: self.weights_sha256.clone(),
-            predictor: Predictor::from_network(self.predictor.network().clone(), config),
-        })
+        Some(self.same_network_with("no push", config))
     }
-}
 
-impl EvalModel {
     /// For a model whose configuration samples the anchor by spacing
     /// (`anchor_spacing_m`): the same weights with exactly `points_anchor` anchor points, as
     /// in the paper (its "(fixed N_B)" ablation row); `None` otherwise.
@@ -165,12 +153,18 @@ impl EvalModel {
         config.anchor_spacing_m?;
         let mut config = config.clone();
         config.anchor_spacing_m = None;
-        Some(Self {
-            label: format!("{} (fixed N_B)", self.label),
+        Some(self.same_network_with("fixed N_B", config))
+    }
+
+    /// The same network and weights under another inference `config`, labelled
+    /// `"{label} ({suffix})"`: an ablation row.
+    fn same_network_with(&self, suffix: &str, config: ModelConfig) -> Self {
+        Self {
+            label: format!("{} ({suffix})", self.label),
             weights: self.weights.clone(),
             weights_sha256: self.weights_sha256.clone(),
             predictor: Predictor::from_network(self.predictor.network().clone(), config),
-        })
+        }
     }
 }
 

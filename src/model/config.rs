@@ -173,9 +173,10 @@ pub struct ModelConfig {
     /// Inference: the observed anchor is farthest-point sampled down to this spacing, metres
     /// (between [`ModelConfig::anchor_points_range`]), instead of to exactly `points_anchor`
     /// points, so that the network sees the anchor at the density it was trained at whatever
-    /// the number of racks. The value is the FPS radius at `points_anchor` points on the
-    /// training scenes (measured by `cargo bench --bench sim -- spacing`). `None`: exactly
-    /// `points_anchor` (the paper). Training is unchanged.
+    /// the number of racks. The value is the FPS radius at `points_anchor` points of an
+    /// observed anchor with as many racks as the training scenes (measured by `cargo bench
+    /// --bench anchor_spacing`). `None`: exactly `points_anchor` (the paper). Training is
+    /// unchanged.
     pub anchor_spacing_m: Option<f64>,
 }
 
@@ -349,8 +350,8 @@ impl ModelConfig {
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
     /// `anchor_flow`, `action_latent`, `anchor_spacing_m`), which change the loss, the Procrustes
-    /// pairs or the inference pre- and post-processing and no tensor's shape or role. Used by `train --init` to fine-tune with
-    /// another recipe.
+    /// pairs or the inference pre- and post-processing and no tensor's shape or role. Used by
+    /// `train --init` to fine-tune with another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
         let mut recipe_free = other.clone();
         recipe_free.name.clone_from(&self.name);

@@ -3,8 +3,27 @@
 //! the result does not depend on the split).
 
 use super::analysis::Verdict;
+use crate::episode::Episode;
+use crate::infer::Sample;
 use crate::sim::oracle::{Oracle, Outcome};
+use crate::sim::SimError;
 use nalgebra::Isometry3;
+
+/// The oracle for `episode`'s meshes (world frame of the observation); `None` where the episode
+/// has no mug mesh or no rack mesh, so its placements cannot be judged.
+pub fn episode_oracle(episode: &Episode) -> Option<Result<Oracle, SimError>> {
+    if episode.meshes.action.is_empty() || episode.meshes.anchor.is_empty() {
+        return None;
+    }
+    Some(Oracle::new(&episode.meshes.action, &episode.meshes.anchor))
+}
+
+/// The oracle's verdict on each sample's placement (`Sample::transform`), in draw order; as
+/// [`judge_all`].
+pub fn judge_samples(oracle: &Oracle, samples: &[Sample]) -> Vec<Option<Verdict>> {
+    let placements: Vec<Isometry3<f64>> = samples.iter().map(|s| s.transform).collect();
+    judge_all(oracle, &placements)
+}
 
 /// The oracle's outcome as the recording shows it.
 pub fn verdict(o: &Outcome) -> Verdict {

@@ -9,9 +9,8 @@
 use std::sync::OnceLock;
 use taxposed::episode::{read_episode, ReadOptions};
 use taxposed::infer::Predictor;
-use taxposed::sim::oracle::Oracle;
 use taxposed::viz::analysis::EpisodeAnalysis;
-use taxposed::viz::judge::judge_all;
+use taxposed::viz::judge::{episode_oracle, judge_samples};
 use taxposed::viz::log::{log_episode, log_static};
 
 /// Samples per episode: fewer than `viz`'s 16, for executions per second; the stages are the same.
@@ -37,17 +36,9 @@ fn main() {
         if let Some(demo) = &episode.demo {
             prediction.posterior = predictor.posterior(demo).ok();
         }
-        let verdicts = if episode.meshes.action.is_empty() || episode.meshes.anchor.is_empty() {
-            Vec::new()
-        } else {
-            match Oracle::new(&episode.meshes.action, &episode.meshes.anchor) {
-                Ok(oracle) => {
-                    let placements: Vec<_> =
-                        prediction.samples.iter().map(|s| s.transform).collect();
-                    judge_all(&oracle, &placements)
-                }
-                Err(_) => Vec::new(),
-            }
+        let verdicts = match episode_oracle(&episode) {
+            Some(Ok(oracle)) => judge_samples(&oracle, &prediction.samples),
+            None | Some(Err(_)) => Vec::new(),
         };
         let analysis = EpisodeAnalysis::new(&episode, &prediction, &verdicts);
         let (rec, storage) = rerun::RecordingStreamBuilder::new("taxposed_fuzz")

@@ -6,8 +6,7 @@ use anyhow::{bail, Context, Result};
 use std::time::Instant;
 use taxposed::episode::{read_episode, read_ply_pair, Episode, ReadOptions};
 use taxposed::infer::Predictor;
-use taxposed::sim::oracle::Oracle;
-use taxposed::viz::judge::judge_all;
+use taxposed::viz::judge::{episode_oracle, judge_samples};
 use taxposed::viz::report::ModelInfo;
 use taxposed::viz::sweep::{decode_sweep, judge_sweep, SweepMode, SweepVerdicts};
 
@@ -103,31 +102,23 @@ impl Stages for RealStages {
 
     fn judge(&self, episode: &Episode, predicted: &mut Predicted) {
         let t = Instant::now();
-        predicted.verdicts = if episode.meshes.action.is_empty() || episode.meshes.anchor.is_empty()
-        {
-            Vec::new()
-        } else {
-            match Oracle::new(&episode.meshes.action, &episode.meshes.anchor) {
-                Ok(oracle) => {
-                    if let Some(sweep) = &predicted.sweep {
-                        predicted.sweep_verdicts = judge_sweep(&oracle, sweep);
-                    }
-                    judge_all(&oracle, &transforms(&predicted.prediction.samples))
+        predicted.verdicts = match episode_oracle(episode) {
+            None => Vec::new(),
+            Some(Ok(oracle)) => {
+                if let Some(sweep) = &predicted.sweep {
+                    predicted.sweep_verdicts = judge_sweep(&oracle, sweep);
                 }
-                Err(e) => {
-                    eprintln!(
-                        "viz: warning: {}: no oracle ({e}); placements not judged",
-                        episode.source.display()
-                    );
-                    Vec::new()
-                }
+                judge_samples(&oracle, &predicted.prediction.samples)
+            }
+            Some(Err(e)) => {
+                eprintln!(
+                    "viz: warning: {}: no oracle ({e}); placements not judged",
+                    episode.source.display()
+                );
+                Vec::new()
             }
         };
         // The sweep's checks are reported as the sweep's time, not the samples'.
         predicted.oracle_ms = t.elapsed().as_secs_f64() * 1e3 - predicted.sweep_verdicts.oracle_ms;
     }
-}
-
-fn transforms(samples: &[taxposed::infer::Sample]) -> Vec<nalgebra::Isometry3<f64>> {
-    samples.iter().map(|s| s.transform).collect()
 }
