@@ -21,6 +21,7 @@ pub mod procrustes;
 pub mod training;
 pub mod transformer;
 pub mod vector_neurons;
+pub mod vn_edge_mean;
 pub mod vn_embedding;
 
 pub use config::{ModelConfig, Variant};

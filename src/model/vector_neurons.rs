@@ -11,6 +11,8 @@ use burn::module::Param;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
+use super::vn_edge_mean::{edge_mean_points, edge_mean_split, EdgeGraph};
+
 /// Added to ‖d‖² in the leaky ReLU so a zero direction stays finite.
 const DIRECTION_EPS: f64 = 1e-6;
 
@@ -111,25 +113,11 @@ impl VnPointEdge {
         }
     }
 
-    /// `points`: `[B, N, 3]` (centred), `neighbours`: flat indices `[B·N·k]` into the `B·N`
-    /// points → `[B, N, 3, C]`.
-    pub fn forward(&self, points: Tensor<3>, neighbours: Tensor<1, Int>, k: usize) -> Tensor<4> {
-        let [b, n, _] = points.dims();
-        let c = self.channels;
-        let xj = points
-            .clone()
-            .reshape([b * n, 3])
-            .select(0, neighbours)
-            .reshape([b, n, k, 3]);
-        let xi = points.unsqueeze_dim::<4>(2).expand([b, n, k, 3]);
-        let cross = xi.clone().cross(xj.clone(), 3);
-        // [B, N, k, 3 (vector), 3 (x_i, x_j, x_i × x_j)] × [3, 2C]
-        let edge = Tensor::stack::<5>(vec![xi, xj, cross], 4).reshape([b * n * k * 3, 3]);
-        let e = edge.matmul(self.mix.val()).reshape([b, n, k, 3, 2 * c]);
-        let h = vn_leaky_relu(e.clone().narrow(4, 0, c), e.narrow(4, c, c), 3)
-            .mean_dim(2)
-            .reshape([b, n, 3, c]);
-        self.post.forward(h)
+    /// `points`: `[B, N, 3]` (centred), `graph`: the kNN graph of the `B·N` points →
+    /// `[B, N, 3, C]`.
+    pub fn forward(&self, points: Tensor<3>, graph: &EdgeGraph) -> Tensor<4> {
+        self.post
+            .forward(edge_mean_points(points, self.mix.val(), graph))
     }
 }
 
@@ -159,21 +147,11 @@ impl VnEdge {
         }
     }
 
-    /// `features`: `[B, N, 3, C_in]`, `neighbours`: flat indices `[B·N·k]` → `[B, N, 3, C_out]`.
-    pub fn forward(&self, features: Tensor<4>, neighbours: Tensor<1, Int>, k: usize) -> Tensor<4> {
-        let [b, n, _, _] = features.dims();
-        let c = self.channels;
-        let own = self.own.forward(features.clone()).unsqueeze_dim::<5>(2);
-        let nb = self
-            .neighbour
-            .forward(features)
-            .reshape([b * n, 3 * 2 * c])
-            .select(0, neighbours)
-            .reshape([b, n, k, 3, 2 * c]);
-        let e = own + nb;
-        let h = vn_leaky_relu(e.clone().narrow(4, 0, c), e.narrow(4, c, c), 3)
-            .mean_dim(2)
-            .reshape([b, n, 3, c]);
-        self.post.forward(h)
+    /// `features`: `[B, N, 3, C_in]`, `graph`: the kNN graph of the `B·N` points →
+    /// `[B, N, 3, C_out]`.
+    pub fn forward(&self, features: Tensor<4>, graph: &EdgeGraph) -> Tensor<4> {
+        let own = self.own.forward(features.clone());
+        let neighbour = self.neighbour.forward(features);
+        self.post.forward(edge_mean_split(own, neighbour, graph))
     }
 }

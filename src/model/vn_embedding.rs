@@ -6,9 +6,10 @@
 //! `V ↦ Q V`; so `Vᵀ F` (the read-out) does not change. Translations never reach it, because the
 //! caller centres the cloud (on its mean, or on the sampled latent point).
 
-use super::knn::knn_graph;
-use super::layers::Mlp;
+use super::knn::knn_indices;
+use super::layers::{to_host_ref, Mlp};
 use super::vector_neurons::{VnEdge, VnLeaky, VnLinear, VnPointEdge};
+use super::vn_edge_mean::EdgeGraph;
 use burn::prelude::*;
 
 /// What the embedding gives for one object.
@@ -73,11 +74,12 @@ impl VnEmbedding {
     pub fn forward(&self, centred: Tensor<3>, extra: Option<Tensor<3>>) -> VnFeatures {
         let [b, n, _] = centred.dims();
         let k = self.k.min(n);
-        let idx = knn_graph(&centred, k);
-        let mut f = self.first.forward(centred, idx.clone(), k);
+        let host = to_host_ref(&centred);
+        let graph = EdgeGraph::new(&knn_indices(&host, b, n, 3, k), b, n, k, &centred.device());
+        let mut f = self.first.forward(centred, &graph);
         let mut all = vec![f.clone()];
         for e in &self.edges {
-            f = e.forward(f, idx.clone(), k);
+            f = e.forward(f, &graph);
             all.push(f.clone());
         }
         let f = Tensor::cat(all, 3);
