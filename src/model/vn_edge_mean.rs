@@ -540,7 +540,10 @@ fn points_backward(s: &PointsState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
                 g_p[3 * r + v] += dot(w0, ro) + dot(w1, rn);
                 let (gw0, rest) = g_w.split_at_mut(c2);
                 gw0.iter_mut().zip(ro).for_each(|(a, y)| *a += x[v] * y);
-                rest[..c2].iter_mut().zip(rn).for_each(|(a, y)| *a += x[v] * y);
+                rest[..c2]
+                    .iter_mut()
+                    .zip(rn)
+                    .for_each(|(a, y)| *a += x[v] * y);
             }
         }
     };
