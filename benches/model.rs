@@ -6,6 +6,12 @@
 //! `cargo bench --bench model` runs the default list at `cpu-small`;
 //! `cargo bench --bench model -- paper` adds the paper-size cases;
 //! `cargo bench --bench model -- case <name> <config> <arg>` runs one case.
+//! `cargo bench --bench model -- vs-torch [cpu-equi|cpu-small]` runs the decoder cases
+//! (decoder-train B = 8, decoder-infer B = 16) beside their PyTorch twins
+//! (`benches/torch_equi.py` for the Vector Neurons decoder, `../shared/bench/torch_reference.py`
+//! for the DGCNN one), three rounds interleaved, each run in its own process, and prints each
+//! side's median, the ratio, and GFLOP/s against this machine's one-thread gemm peak (see
+//! [`vs_torch`]). Not part of CI: without PyTorch it says how to install it.
 //! Threads: set `RAYON_NUM_THREADS` (2 on this project's machines).
 
 use burn::optim::{AdamConfig, GradientsParams};
@@ -13,7 +19,8 @@ use burn::prelude::*;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::process::Command;
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::Instant;
 use taxposed::episode::{Cloud, Observation};
 use taxposed::infer::Predictor;
@@ -195,6 +202,25 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
             });
             (med, min, format!("params={}", dec.num_params()))
         }
+        "gemm-peak" => {
+            // An `arg`³ f32 matmul through burn: the gemm rate the network's linear layers can
+            // reach at most on this machine (run with RAYON_NUM_THREADS=1 for one thread).
+            let dev = Device::flex();
+            dev.seed(0);
+            let random = || {
+                Tensor::<2>::random(
+                    [arg, arg],
+                    burn::tensor::Distribution::Normal(0.0, 1.0),
+                    &dev,
+                )
+            };
+            let (a, b) = (random(), random());
+            let (med, min) = time_runs(warm, runs, || {
+                let _ = a.clone().matmul(b.clone()).into_data();
+            });
+            let flops = 2.0 * (arg as f64).powi(3);
+            (med, min, format!("gflops={:.1}", flops / (med * 1e6)))
+        }
         other => {
             eprintln!("unknown case {other}");
             std::process::exit(2);
@@ -219,6 +245,10 @@ fn main() {
             args.get(2).map(String::as_str).unwrap_or("cpu-small"),
             arg,
         );
+        return;
+    }
+    if args.first().map(String::as_str) == Some("vs-torch") {
+        vs_torch(args.get(1).map(String::as_str).unwrap_or("cpu-equi"));
         return;
     }
     let mut list: Vec<(&str, &str, usize)> = vec![
@@ -246,4 +276,377 @@ fn main() {
             eprintln!("case {name} {cfg} {arg} failed: {status:?}");
         }
     }
+}
+
+/// Forward multiply-adds of one decoder call, counted analytically from the configuration.
+///
+/// Counted: every matmul and linear layer (VN linear maps: `3 · C_in · C_out` per point), the
+/// VN first layer's per-edge `[3, 3] × [3, 2C]` mix, the DGCNN per-edge 1×1 convolutions, the
+/// kNN distances (`N² · C` per item: a host loop in ours, a matmul in torch, counted alike), the
+/// attention projections and its QKᵀ and AV products, the soft correspondences (`S · points`)
+/// and the frame residuals. Not counted: element-wise work (norms, softmax, leaky ReLUs, cross
+/// products, gathers, means, the Adam update). Two flops per multiply-add everywhere. A
+/// training step (forward + backward) counts as 3 × forward, the usual convention (the backward
+/// pass computes the gradients with respect to both the inputs and the weights).
+#[derive(Clone, Copy, Debug)]
+struct DecoderMacs {
+    /// The two objects' embeddings (VN or DGCNN), kNN included.
+    embeddings: f64,
+    /// The two cross transformers.
+    transformers: f64,
+    /// The two heads, the correspondences and the residuals.
+    heads: f64,
+}
+
+impl DecoderMacs {
+    fn total(&self) -> f64 {
+        self.embeddings + self.transformers + self.heads
+    }
+}
+
+/// Multiply-adds of [`taxposed::model::layers::Mlp`]-shaped layers `c_in → hidden… → c_out` on
+/// one row.
+fn mlp_macs(c_in: usize, hidden: &[usize], c_out: usize) -> usize {
+    let mut dims = vec![c_in];
+    dims.extend_from_slice(hidden);
+    dims.push(c_out);
+    dims.windows(2).map(|w| w[0] * w[1]).sum()
+}
+
+/// One object's embedding of `n` points, one batch item.
+fn embedding_macs(c: &ModelConfig, n: usize) -> usize {
+    let k = c.k.min(n);
+    let ch = &c.edge_channels;
+    let w = c.width;
+    if c.vector_neurons.is_none() {
+        // DGCNN on [centred, distance]: edge feature [x_j, x_i], 1×1 convolutions on every edge,
+        // the concatenated maxima projected to W.
+        let d = c.decoder_in_dims();
+        let mut m = n * n * d;
+        let mut c_prev = 2 * d;
+        for &co in ch {
+            m += n * k * c_prev * co;
+            c_prev = co;
+        }
+        return m + n * ch.iter().sum::<usize>() * w;
+    }
+    let c0 = ch[0];
+    // kNN on the centred xyz; the first edge convolution's per-edge mix of x_i, x_j, x_i × x_j
+    // (3 vector components × 3 inputs × 2C), then its per-point VN leaky block C → 2C.
+    let mut m = n * n * 3 + n * k * 3 * 3 * 2 * c0 + n * 3 * c0 * 2 * c0;
+    let mut c_in = c0;
+    for &co in &ch[1..] {
+        // Own and neighbour maps C_in → 2C per point (gathered, not recomputed per edge), then
+        // the per-point block.
+        m += 2 * n * 3 * c_in * 2 * co + n * 3 * co * 2 * co;
+        c_in = co;
+    }
+    let total = ch.iter().sum::<usize>().max(c0);
+    let last = c_in;
+    m += n * 3 * (2 * total) * (2 * 2 * last); // the global-mean mix (VN leaky 2·ΣC → 2·C_last)
+    m += 3 * (2 * last) * (2 * last) + 3 * last * 3; // the frame (on the pooled features)
+    m += n * (2 * last) * 3 * 3; // the read-out V^T F
+    let extra = usize::from(c.variant.has_latent());
+    m + n * mlp_macs(3 * 2 * last + extra, &[2 * w], w)
+}
+
+/// Attention with `lq` queries over `lk` keys, width `w`: the four projections, QKᵀ and AV.
+fn attention_macs(lq: usize, lk: usize, w: usize) -> usize {
+    2 * lq * w * w + 2 * lk * w * w + 2 * lq * lk * w
+}
+
+/// One cross transformer: the encoder over the other object (`m` points), the decoder over the
+/// object itself (`n` points).
+fn transformer_macs(c: &ModelConfig, n: usize, m: usize) -> usize {
+    let (w, ff) = (c.width, c.ff);
+    attention_macs(m, m, w)
+        + 2 * m * w * ff
+        + attention_macs(n, n, w)
+        + attention_macs(n, m, w)
+        + 2 * n * w * ff
+}
+
+/// The decoder's forward multiply-adds at batch `b`, `n_a` action and `n_b` anchor points.
+fn decoder_forward_macs(c: &ModelConfig, b: usize, n_a: usize, n_b: usize) -> DecoderMacs {
+    let head = |n: usize| n * mlp_macs(c.width, &c.head_hidden, 4);
+    let residual = |n: usize| usize::from(c.vector_neurons.is_some()) * n * 3 * 3;
+    let per_item = |x: usize| (b * x) as f64;
+    DecoderMacs {
+        embeddings: per_item(embedding_macs(c, n_a) + embedding_macs(c, n_b)),
+        transformers: per_item(transformer_macs(c, n_a, n_b) + transformer_macs(c, n_b, n_a)),
+        heads: per_item(head(n_a) + head(n_b) + 2 * n_a * n_b * 3 + residual(n_a) + residual(n_b)),
+    }
+}
+
+/// `key=value` of a RESULT line, as a number.
+fn field(line: &str, key: &str) -> Option<f64> {
+    line.split_whitespace()
+        .find_map(|t| t.strip_prefix(key)?.strip_prefix('=')?.parse().ok())
+}
+
+/// Runs `cmd` (one benchmark process), echoes and returns its RESULT line.
+fn result_line(mut cmd: Command, what: &str) -> Option<String> {
+    match cmd.stderr(Stdio::inherit()).output() {
+        Ok(out) if out.status.success() => {
+            let text = String::from_utf8_lossy(&out.stdout);
+            let line = text.lines().find(|l| l.starts_with("RESULT"));
+            match line {
+                Some(l) => println!("  {l}"),
+                None => eprintln!("  {what}: no RESULT line in\n{text}"),
+            }
+            line.map(str::to_string)
+        }
+        other => {
+            eprintln!("  {what} failed: {other:?}");
+            None
+        }
+    }
+}
+
+/// The python that runs the torch side: `TAXPOSED_TORCH_PYTHON`, else `/work/torchenv/bin/python`
+/// where it exists, else `python3`.
+fn torch_python() -> String {
+    std::env::var("TAXPOSED_TORCH_PYTHON").unwrap_or_else(|_| {
+        let env = "/work/torchenv/bin/python";
+        if Path::new(env).exists() {
+            env
+        } else {
+            "python3"
+        }
+        .to_string()
+    })
+}
+
+/// `torch.__version__` from `python`, or `None` where `import torch` fails.
+fn torch_version(python: &str) -> Option<String> {
+    let out = Command::new(python)
+        .args(["-c", "import torch; print(torch.__version__)"])
+        .stderr(Stdio::null())
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+/// Median of `v` as text with the values it came from, or `n/a`.
+fn median_of(v: &[f64], unit: &str) -> (Option<f64>, String) {
+    if v.is_empty() {
+        return (None, "n/a".into());
+    }
+    let each: Vec<String> = v.iter().map(|x| format!("{x:.1}")).collect();
+    let m = median(v.to_vec());
+    (Some(m), format!("{m:.1}{unit} ({})", each.join("/")))
+}
+
+/// `vs-torch`: our decoder cases and their PyTorch twins for `cfg_name`, three rounds
+/// interleaved (ours first in rounds 1 and 3, torch first in round 2), every run in its own
+/// process at the same thread count (`RAYON_NUM_THREADS`, default 1, passed to torch as
+/// `--threads`). Each round starts with the one-thread f32 gemm peak through burn (and
+/// through torch, for reference). Both sides read the same sizes: the configuration is written
+/// to a JSON file for the torch side.
+fn vs_torch(cfg_name: &str) {
+    let cfg = config(cfg_name);
+    let python = torch_python();
+    let Some(version) = torch_version(&python) else {
+        println!(
+            "vs-torch: `{python} -c 'import torch'` failed; install PyTorch with `python3 -m venv venv-torch && venv-torch/bin/pip install torch numpy`, then set TAXPOSED_TORCH_PYTHON=$PWD/venv-torch/bin/python"
+        );
+        return;
+    };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let equi = cfg.vector_neurons.is_some();
+    let script = if equi {
+        root.join("benches/torch_equi.py")
+    } else {
+        root.join("../shared/bench/torch_reference.py")
+    };
+    let gemm_script = root.join("benches/torch_equi.py");
+    for s in [&script, &gemm_script] {
+        if !s.exists() {
+            println!("vs-torch: {} not found", s.display());
+            return;
+        }
+    }
+    let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "1".into());
+    let nthreads: f64 = threads.parse().unwrap_or(1.0);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg_path = dir.path().join("config.json");
+    std::fs::write(
+        &cfg_path,
+        serde_json::to_string_pretty(&cfg).expect("config to JSON"),
+    )
+    .expect("write config");
+    let exe = std::env::current_exe().expect("own path");
+    let n = cfg.points_action;
+    // (our case, torch mode, batch)
+    let cases = [
+        ("decoder-train", "train", 8usize),
+        ("decoder-infer", "infer", 16),
+    ];
+    const GEMM_N: usize = 1024;
+    const ROUNDS: usize = 3;
+    println!(
+        "vs-torch {}: decoder B = 8 train / B = 16 infer, N = {n} points per object, {threads} thread(s), {ROUNDS} interleaved rounds; {python} (torch {version}), {}",
+        cfg.name,
+        script.display()
+    );
+
+    let ours_cmd = |case: &str, arg: usize, threads: &str| {
+        let mut c = Command::new(&exe);
+        c.args(["case", case, cfg_name, &arg.to_string()])
+            .env("RAYON_NUM_THREADS", threads);
+        c
+    };
+    let torch_cmd = |mode: &str, batch: usize| {
+        let mut c = Command::new(&python);
+        c.arg(&script)
+            .args([
+                "--mode",
+                mode,
+                "--batch",
+                &batch.to_string(),
+                "--threads",
+                &threads,
+            ])
+            .args(["--warmup", "2", "--runs", "7"])
+            .env("OMP_NUM_THREADS", &threads)
+            .env("MKL_NUM_THREADS", &threads);
+        if equi {
+            c.arg("--config").arg(&cfg_path);
+        } else {
+            let list = |v: &[usize]| v.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
+            let d = cfg.decoder_in_dims().to_string();
+            c.args([
+                "--points",
+                &n.to_string(),
+                "--width",
+                &cfg.width.to_string(),
+            ])
+            .args([
+                "--edge",
+                &list(&cfg.edge_channels),
+                "--ff",
+                &cfg.ff.to_string(),
+            ])
+            .args([
+                "--head",
+                &list(&cfg.head_hidden),
+                "--heads",
+                &cfg.heads.to_string(),
+            ])
+            .args(["--k", &cfg.k.to_string(), "--in-dims", &d]);
+        }
+        c
+    };
+
+    let mut gemm = [Vec::new(), Vec::new()]; // ms: [burn, torch]
+    let mut times = vec![[Vec::new(), Vec::new()]; cases.len()]; // ms: [ours, torch]
+    let mut params = [None, None];
+    for round in 0..ROUNDS {
+        println!("round {}/{ROUNDS}", round + 1);
+        let burn_gemm = result_line(ours_cmd("gemm-peak", GEMM_N, "1"), "burn gemm");
+        let mut tg = Command::new(&python);
+        tg.arg(&gemm_script)
+            .args([
+                "--mode",
+                "gemm",
+                "--gemm-n",
+                &GEMM_N.to_string(),
+                "--threads",
+                "1",
+            ])
+            .env("OMP_NUM_THREADS", "1");
+        let torch_gemm = result_line(tg, "torch gemm");
+        for (side, line) in [burn_gemm, torch_gemm].into_iter().enumerate() {
+            gemm[side].extend(line.and_then(|l| field(&l, "median_ms")));
+        }
+        for (i, &(case, mode, batch)) in cases.iter().enumerate() {
+            let torch_first = round % 2 == 1;
+            for side in [usize::from(torch_first), usize::from(!torch_first)] {
+                let line = if side == 0 {
+                    result_line(ours_cmd(case, batch, &threads), case)
+                } else {
+                    result_line(torch_cmd(mode, batch), &format!("torch {mode}"))
+                };
+                if let Some(l) = line {
+                    times[i][side].extend(field(&l, "median_ms"));
+                    params[side] = params[side].or(field(&l, "params"));
+                }
+            }
+        }
+    }
+
+    let gflops = |macs: f64, ms: f64| 2.0 * macs / (ms * 1e6);
+    let gemm_macs = (GEMM_N as f64).powi(3);
+    println!(
+        "summary: median of the {ROUNDS} rounds' medians; GFLOP/s = 2 × multiply-adds (counted analytically from the configuration: matmuls, linear layers, VN/edge mixes, kNN distances, attention QKᵀ and AV) / time; train = 3 × forward"
+    );
+    let (burn_peak_ms, burn_text) = median_of(&gemm[0], " ms");
+    let (torch_peak_ms, torch_text) = median_of(&gemm[1], " ms");
+    let peak = burn_peak_ms.map(|ms| gflops(gemm_macs, ms));
+    let fmt_rate = |r: Option<f64>| r.map_or("n/a".to_string(), |r| format!("{r:.1}"));
+    println!(
+        "gemm peak, f32 {GEMM_N}×{GEMM_N}×{GEMM_N}, 1 thread: burn {} GFLOP/s [{burn_text}], torch {} GFLOP/s [{torch_text}]",
+        fmt_rate(peak),
+        fmt_rate(torch_peak_ms.map(|ms| gflops(gemm_macs, ms))),
+    );
+    println!(
+        "{:<14} {:>3} {:>10}  {:<26} {:<26} {:>10} {:>10} {:>10} {:>9} {:>9}",
+        "case",
+        "B",
+        "GMAC/step",
+        "ours ms",
+        "torch ms",
+        "ours/torch",
+        "ours GF/s",
+        "torch GF/s",
+        "ours %pk",
+        "torch %pk"
+    );
+    for (i, &(case, mode, batch)) in cases.iter().enumerate() {
+        let fwd = decoder_forward_macs(&cfg, batch, n, n);
+        let macs = if mode == "train" { 3.0 } else { 1.0 } * fwd.total();
+        let (ours, ours_text) = median_of(&times[i][0], "");
+        let (torch, torch_text) = median_of(&times[i][1], "");
+        let rate = |ms: Option<f64>| ms.map(|ms| gflops(macs, ms));
+        let pct = |r: Option<f64>| match (r, peak) {
+            (Some(r), Some(p)) => format!("{:.0}%", 100.0 * r / (p * nthreads)),
+            _ => "n/a".into(),
+        };
+        let ratio = match (ours, torch) {
+            (Some(o), Some(t)) => format!("{:.2}", o / t),
+            _ => "n/a".into(),
+        };
+        println!(
+            "{case:<14} {batch:>3} {:>10.3}  {ours_text:<26} {torch_text:<26} {ratio:>10} {:>10} {:>10} {:>9} {:>9}",
+            macs / 1e9,
+            fmt_rate(rate(ours)),
+            fmt_rate(rate(torch)),
+            pct(rate(ours)),
+            pct(rate(torch)),
+        );
+        println!(
+            "{:<14}     forward GMAC: embeddings {:.3}, transformers {:.3}, heads + correspondences {:.3}",
+            "",
+            fwd.embeddings / 1e9,
+            fwd.transformers / 1e9,
+            fwd.heads / 1e9
+        );
+    }
+    let p = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.0}"));
+    println!(
+        "params: ours {}, torch {}{} (%pk: against the burn gemm peak × {threads} thread(s))",
+        p(params[0]),
+        p(params[1]),
+        match params {
+            [Some(a), Some(b)] if a == b => " (equal)",
+            [Some(_), Some(_)] if !equi => {
+                " (differ: torch_reference.py's transformer layers lack our two final LayerNorms, \
+                 and burn's num_params counts the BatchNorm running statistics)"
+            }
+            [Some(_), Some(_)] => " (DIFFERENT)",
+            _ => "",
+        }
+    );
 }
