@@ -109,11 +109,13 @@ impl EvalModel {
         let mut network = self.predictor.network().clone();
         network.prior = None;
         network.variant = Variant::UniformPrior;
-        let config = self
+        let mut config = self
             .predictor
             .config()
             .clone()
             .with_variant_set(Variant::UniformPrior);
+        // A uniform prior has no mode: p_A is sampled, as p_B.
+        config.action_latent = None;
         Some(Self {
             label: format!("{} (same weights)", variant_label(Variant::UniformPrior)),
             weights: self.weights.clone(),
@@ -133,6 +135,19 @@ impl EvalModel {
         let mut config = config.clone();
         config.action_latent = Some(LatentPick::Mode);
         Some(self.same_network_with("p_A at mode", config))
+    }
+
+    /// For a learned-prior model that takes p_A at its mode: the same weights with p_A sampled
+    /// in every draw, as the paper does (the "(p_A sampled)" row); `None` otherwise.
+    pub fn with_sampled_action(&self) -> Option<Self> {
+        let config = self.predictor.config();
+        if config.variant != Variant::LearnedPrior || config.action_latent != Some(LatentPick::Mode)
+        {
+            return None;
+        }
+        let mut config = config.clone();
+        config.action_latent = None;
+        Some(self.same_network_with("p_A sampled", config))
     }
 
     /// For a model whose configuration has the collision-aware push on: the same weights with

@@ -185,9 +185,10 @@ pub struct ModelConfig {
 pub enum LatentPick {
     /// A hard Gumbel sample per draw (the paper).
     Sample,
-    /// The arg-max of p(z|X), the same for every draw. Measured with `eval --sweep` on the
-    /// shipped model (2 racks, 20 scenes): p_B sampled with p_A at its mode succeeds 0.25 of
-    /// the time, against 0.10 for the first sample with both sampled.
+    /// The arg-max of p(z|X), the same for every draw. For p_A with `cpu-equi` (session 10,
+    /// `eval --with-action-mode`, 50 test scenes per rack count, K = 16): mean success over
+    /// the K samples 0.664 / 0.830 / 0.691 on 1 / 2 / 3 racks, against 0.623 / 0.782 / 0.655
+    /// with p_A sampled; chosen first on validation scenes (seed 2000).
     Mode,
 }
 
@@ -243,7 +244,8 @@ impl ModelConfig {
     /// anchor budget), width 128, k 16, softplus weights, the mean-distance loss in decimetres,
     /// action-only Procrustes and losses (`anchor_flow: false`) and the collision-aware push at
     /// 14 mm ([`PushOutConfig::wide`]). At inference the anchor is sampled by spacing,
-    /// [`CPU_EQUI_ANCHOR_SPACING_M`]. (The first shipped run used the dual flow:
+    /// [`CPU_EQUI_ANCHOR_SPACING_M`], and p_A is taken at its mode ([`LatentPick::Mode`]; p_B,
+    /// the rack, is still sampled). (The first shipped run used the dual flow:
     /// `assets/cpu-equi-dual/taxposed.json`.)
     pub fn cpu_equi() -> Self {
         Self {
@@ -264,6 +266,7 @@ impl ModelConfig {
             push_out: Some(PushOutConfig::wide()),
             anchor_flow: Some(false),
             anchor_spacing_m: Some(CPU_EQUI_ANCHOR_SPACING_M),
+            action_latent: Some(LatentPick::Mode),
             ..Self::cpu_default()
         }
     }

@@ -51,6 +51,10 @@ pub struct EvalArgs {
     /// (p_B still sampled; same weights): the "(p_A at mode)" rows.
     #[arg(long)]
     pub with_action_mode: bool,
+    /// Also evaluate each learned-prior model that takes p_A at its mode with p_A sampled in
+    /// every draw, as the paper does (same weights): the "(p_A sampled)" rows.
+    #[arg(long)]
+    pub with_sampled_action: bool,
     /// Also evaluate each model that samples its anchor by spacing (`anchor_spacing_m`) with
     /// exactly `points_anchor` anchor points instead (same weights): the "(fixed N_B)" rows.
     #[arg(long)]
@@ -95,6 +99,11 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             None
         };
+        let sampled_action = if args.with_sampled_action {
+            model.with_sampled_action()
+        } else {
+            None
+        };
         let fixed_anchor = if args.with_fixed_anchor_points {
             model.with_fixed_anchor_points()
         } else {
@@ -102,6 +111,7 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         };
         models.push(model);
         models.extend(action_mode);
+        models.extend(sampled_action);
         models.extend(fixed_anchor);
         models.extend(uniform);
         models.extend(ablations);
