@@ -84,6 +84,28 @@ impl VnLeaky {
         let c = self.channels;
         vn_leaky_relu(e.clone().narrow(D - 1, 0, c), e.narrow(D - 1, c, c), D - 2)
     }
+
+    /// The block on `[local_p, global]` for every point p without forming the concatenation:
+    /// `local` `[B, N, 3, C_l]`, `global` `[B, 3, C_g]` (the same for every point; C_l + C_g
+    /// = C_in) → `[B, N, 3, C_out]`. The linear map splits, `[l, g] W = l W_l + g W_g`, so
+    /// `g W_g` is computed once per item and broadcast.
+    pub fn forward_with_global(&self, local: Tensor<4>, global: Tensor<3>) -> Tensor<4> {
+        let [b, n, _, c_l] = local.dims();
+        let c_g = global.dims()[2];
+        let w = self.linear.linear.weight.val();
+        let c2 = w.dims()[1];
+        let e_l = local
+            .reshape([b * n * 3, c_l])
+            .matmul(w.clone().narrow(0, 0, c_l))
+            .reshape([b, n, 3, c2]);
+        let e_g = global
+            .reshape([b * 3, c_g])
+            .matmul(w.narrow(0, c_l, c_g))
+            .reshape([b, 1, 3, c2]);
+        let e = e_l + e_g;
+        let c = self.channels;
+        vn_leaky_relu(e.clone().narrow(3, 0, c), e.narrow(3, c, c), 2)
+    }
 }
 
 /// The first VN edge convolution, on points: per edge (i, j) the three vectors x_i, x_j and
@@ -153,5 +175,39 @@ impl VnEdge {
         let own = self.own.forward(features.clone());
         let neighbour = self.neighbour.forward(features);
         self.post.forward(edge_mean_split(own, neighbour, graph))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::layers::to_host;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn the_split_global_block_equals_the_block_on_the_concatenation() {
+        let device = Device::flex();
+        device.seed(3);
+        let (b, n, c_l, c_g) = (2, 7, 6, 6);
+        let block = VnLeaky::new(c_l + c_g, 5, &device);
+        let local = Tensor::<4>::random([b, n, 3, c_l], Distribution::Normal(0.0, 1.0), &device);
+        let global = Tensor::<3>::random([b, 3, c_g], Distribution::Normal(0.0, 1.0), &device);
+        let cat = Tensor::cat(
+            vec![
+                local.clone(),
+                global.clone().unsqueeze_dim::<4>(1).expand([b, n, 3, c_g]),
+            ],
+            3,
+        );
+        let reference = to_host(block.forward(cat));
+        let split = to_host(block.forward_with_global(local, global));
+        assert_eq!(reference.len(), b * n * 3 * 5);
+        assert!(reference.iter().any(|x| x.abs() > 0.1));
+        let err = reference
+            .iter()
+            .zip(&split)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(err < 1e-5, "{err}");
     }
 }

@@ -30,7 +30,8 @@ pub struct VnEmbedding {
     pub first: VnPointEdge,
     /// The later edge convolutions.
     pub edges: Vec<VnEdge>,
-    /// `[point features, global mean]` (2·ΣC) → 2·C_last channels.
+    /// `[point features, global mean]` (2·ΣC) → 2·C_last channels (applied without forming the
+    /// concatenation: [`VnLeaky::forward_with_global`]).
     pub mix: VnLeaky,
     /// Pooled `2·C_last → C_last` before the frame.
     pub frame_hidden: VnLeaky,
@@ -84,8 +85,8 @@ impl VnEmbedding {
         }
         let f = Tensor::cat(all, 3);
         let total = f.dims()[3];
-        let g = f.clone().mean_dim(1).expand([b, n, 3, total]);
-        let v = self.mix.forward(Tensor::cat(vec![f, g], 3));
+        let g = f.clone().mean_dim(1).reshape([b, 3, total]);
+        let v = self.mix.forward_with_global(f, g);
         let c2 = v.dims()[3];
         let pooled = v.clone().mean_dim(1);
         let frame = self
