@@ -12,11 +12,15 @@ fn bin() -> String {
 }
 
 fn train(out: &Path, extra: &[&str]) -> Output {
+    train_config("tiny", out, extra)
+}
+
+fn train_config(config: &str, out: &Path, extra: &[&str]) -> Output {
     let mut cmd = Command::new(bin());
     cmd.args([
         "train",
         "--config",
-        "tiny",
+        config,
         "--batch",
         "2",
         "--log-every",
@@ -125,6 +129,26 @@ fn resume_continues_bit_for_bit() {
     let o = train(&split, &["--resume", "--steps", "8", "--seed", "5"]);
     ok(&o);
     assert_eq!(logged_losses(&straight), logged_losses(&split));
+    let a = tensor_bytes(&straight.join("taxposed.bpk"));
+    let b = tensor_bytes(&split.join("taxposed.bpk"));
+    assert!(a == b, "weights differ after resume");
+}
+
+/// The same with Vector Neurons (`tiny-equi`), whose edge convolutions run the fused kernel
+/// with its hand-written backward.
+#[test]
+fn resume_continues_bit_for_bit_with_vector_neurons() {
+    let tmp = tempfile::tempdir().unwrap();
+    let straight = tmp.path().join("straight");
+    let split = tmp.path().join("split");
+    let args = |steps: &'static str| ["--steps", steps, "--stage1-steps", "3", "--seed", "5"];
+    ok(&train_config("tiny-equi", &straight, &args("8")));
+    ok(&train_config("tiny-equi", &split, &args("4")));
+    let mut resume = vec!["--resume"];
+    resume.extend(args("8"));
+    ok(&train_config("tiny-equi", &split, &resume));
+    assert_eq!(logged_losses(&straight), logged_losses(&split));
+    assert!(!logged_losses(&straight).is_empty());
     let a = tensor_bytes(&straight.join("taxposed.bpk"));
     let b = tensor_bytes(&split.join("taxposed.bpk"));
     assert!(a == b, "weights differ after resume");
