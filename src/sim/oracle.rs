@@ -26,6 +26,7 @@
 
 use nalgebra::Isometry3;
 use parry3d::bounding_volume::{Aabb, BoundingVolume};
+use parry3d::mass_properties::MassProperties;
 use parry3d::math::{Pose, Vector};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::{Shape, SharedShape, TriMesh};
@@ -50,6 +51,8 @@ pub const SIM_DT_S: f32 = 1.0 / 60.0;
 pub const MUG_DAMPING: f32 = 5.0;
 /// Friction coefficient of mug and racks.
 pub const FRICTION: f32 = 0.5;
+/// Density of the simulated mug, kg/m³ (only its inertia matters: the rack is static).
+pub const MUG_DENSITY_KG_M3: f32 = 1000.0;
 /// The drop ends early once the mug moves slower than this (m/s) …
 const REST_SPEED_M_S: f32 = 0.004;
 /// … and turns slower than this (rad/s) …
@@ -156,6 +159,9 @@ impl std::fmt::Display for Outcome {
 /// One convex component of a rack.
 struct AnchorHull {
     shape: SharedShape,
+    /// Its mass properties at rapier's default density, computed once (rapier would compute
+    /// them on every drop; the hull is static, so they do not move it).
+    mass: MassProperties,
     aabb: Aabb,
     /// Index into `Oracle::rack_names`.
     rack: usize,
@@ -174,6 +180,9 @@ struct MugSurface {
 pub struct Oracle {
     mug_surfaces: Vec<MugSurface>,
     mug_shape: SharedShape,
+    /// The mug's mass properties at [`MUG_DENSITY_KG_M3`], computed once (rapier would compute
+    /// them from the compound shape on every drop).
+    mug_mass: MassProperties,
     mug_has_handle: bool,
     anchor: Vec<AnchorHull>,
     /// The anchor hulls as face planes, parallel to `anchor` (for penetration depth).
@@ -260,6 +269,7 @@ impl Oracle {
                 anchor_solids.push(solid);
                 let aabb = Aabb::from_points(points.iter().copied());
                 hulls.push(AnchorHull {
+                    mass: shape.mass_properties(ColliderBuilder::default_density()),
                     floor_like: aabb.maxs.z < FLOOR_LIKE_TOP_M,
                     axis: elongated_axis(&points),
                     shape,
@@ -272,6 +282,7 @@ impl Oracle {
             mug_has_handle: mug_surfaces.iter().any(|s| s.is_handle),
             mug_samples: surface_samples(&mug, PENETRATION_SAMPLE_DIVISIONS),
             mug_surfaces,
+            mug_mass: mug_shape.mass_properties(MUG_DENSITY_KG_M3),
             mug_shape,
             anchor: hulls,
             anchor_solids,
@@ -453,6 +464,7 @@ impl Oracle {
         for (i, hull) in self.anchor.iter().enumerate() {
             world.insert_collider(
                 ColliderBuilder::new(hull.shape.clone())
+                    .mass_properties(hull.mass)
                     .friction(FRICTION)
                     .user_data(i as u128),
                 None,
@@ -465,7 +477,7 @@ impl Oracle {
                 .angular_damping(MUG_DAMPING)
                 .ccd_enabled(true),
             ColliderBuilder::new(self.mug_shape.clone())
-                .density(1000.0)
+                .mass_properties(self.mug_mass)
                 .friction(FRICTION),
         );
         let steps = (SIM_DURATION_S / SIM_DT_S).round() as usize;
