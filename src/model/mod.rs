@@ -18,6 +18,7 @@ pub mod losses;
 pub mod network;
 pub mod prior;
 pub mod procrustes;
+pub mod softmax_rows;
 pub mod training;
 pub mod transformer;
 pub mod vector_neurons;

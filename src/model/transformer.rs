@@ -4,9 +4,10 @@
 //! The decoder's cross-attention weights, averaged over heads, are the soft correspondence.
 
 use super::layers::RefLayerNorm;
+use super::softmax_rows::{is_autodiff_flex, softmax_last};
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::{relu, softmax};
+use burn::tensor::activation::relu;
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
 
@@ -56,13 +57,15 @@ impl Attention {
         let q = self.split(self.query.forward(query));
         let k = self.split(self.key.forward(context.clone()));
         let v = self.split(self.value.forward(context));
-        let (ctx, avg) = if weights {
+        // Under autodiff on Flex, burn's `attention` falls back to composed ops anyway; the
+        // fused softmax ([`softmax_last`]) saves most of its passes, forward and backward.
+        let (ctx, avg) = if weights || is_autodiff_flex(&q) {
             let dh = (w / self.heads) as f64;
             let scores = q.matmul(k.swap_dims(2, 3)).div_scalar(dh.sqrt());
-            let att = softmax(scores, 3);
+            let att = softmax_last(scores);
             let ctx = att.clone().matmul(v);
             let lk = att.dims()[3];
-            (ctx, Some(att.mean_dim(1).reshape([b, lq, lk])))
+            (ctx, weights.then(|| att.mean_dim(1).reshape([b, lq, lk])))
         } else {
             (
                 attention(q, k, v, None, None, AttentionModuleOptions::default()),

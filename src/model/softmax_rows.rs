@@ -1,0 +1,156 @@
+//! Softmax over the last dimension as one fused pass with a hand-written backward.
+//!
+//! burn composes softmax from a max, a subtraction, an exponential, a sum and a division, and
+//! differentiates each; on the attention scores `[B, heads, L_q, L_k]` of the four cross
+//! transformers of a training step that is about fifteen passes over tensors of up to 1.2 M
+//! values. Here the forward is one pass per row and the backward, from the saved output P, is
+//! `dX = P ⊙ (dP − Σ_row dP ⊙ P)`: one pass. On the Flex backend (with or without autodiff)
+//! the fused kernel runs; elsewhere burn's softmax does. Tested against burn's softmax (values and
+//! gradients).
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
+use burn::prelude::*;
+use burn::tensor::activation::softmax;
+use rayon::prelude::*;
+
+/// Softmax over the last dimension of `x` (any shape `[.., L]`).
+pub fn softmax_last<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    fused(&x).unwrap_or_else(|| softmax(x, D - 1))
+}
+
+/// Whether `x` is a Flex tensor tracked by autodiff (without checkpointing).
+pub fn is_autodiff_flex<const D: usize>(x: &Tensor<D>) -> bool {
+    x.clone().try_into_primitive::<Autodiff<Flex>>().is_ok()
+}
+
+fn fused<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
+    let row = x.dims()[D - 1];
+    if let Ok(t) = x.clone().try_into_primitive::<Autodiff<Flex>>() {
+        let out = forward(t.primitive(), row);
+        let result = match SoftmaxBackward
+            .prepare::<NoCheckpointing>([t.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish((out.clone(), row), out),
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        };
+        return Some(Tensor::from_primitive::<Autodiff<Flex>>(result));
+    }
+    if let Ok(t) = x.clone().try_into_primitive::<Flex>() {
+        return Some(Tensor::from_primitive::<Flex>(forward(&t, row)));
+    }
+    None
+}
+
+/// The tensor's values, contiguous (copied only when strided).
+fn values(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
+    match t.as_slice::<f32>() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => {
+            std::borrow::Cow::Owned(t.to_contiguous().as_slice::<f32>().unwrap_or(&[]).to_vec())
+        }
+    }
+}
+
+fn forward(x: &FlexTensor, row: usize) -> FlexTensor {
+    let xs = values(x);
+    let mut out = vec![0.0f32; xs.len()];
+    out.par_chunks_mut(row.max(1))
+        .zip(xs.par_chunks(row.max(1)))
+        .for_each(|(o, r)| {
+            let max = r.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut sum = 0.0f32;
+            for (oi, &xi) in o.iter_mut().zip(r) {
+                *oi = (xi - max).exp();
+                sum += *oi;
+            }
+            let inv = 1.0 / sum;
+            o.iter_mut().for_each(|v| *v *= inv);
+        });
+    FlexTensor::from_data(TensorData::new(out, x.layout().shape().clone()))
+}
+
+#[derive(Debug)]
+struct SoftmaxBackward;
+
+impl Backward<Flex, 1> for SoftmaxBackward {
+    /// The output P and the row length.
+    type State = (FlexTensor, usize);
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let [parent] = ops.parents;
+        let Some(node) = parent else {
+            return;
+        };
+        let (p, row) = ops.state;
+        let (ps, gs) = (values(&p), values(&grad));
+        let mut dx = vec![0.0f32; ps.len()];
+        dx.par_chunks_mut(row.max(1))
+            .zip(ps.par_chunks(row.max(1)).zip(gs.par_chunks(row.max(1))))
+            .for_each(|(d, (pr, gr))| {
+                let dot: f32 = pr.iter().zip(gr).map(|(a, b)| a * b).sum();
+                for ((di, &pi), &gi) in d.iter_mut().zip(pr).zip(gr) {
+                    *di = pi * (gi - dot);
+                }
+            });
+        let shape = p.layout().shape().clone();
+        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, shape)));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::layers::to_host;
+    use burn::tensor::Distribution;
+
+    fn max_abs_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
+        to_host(a)
+            .iter()
+            .zip(to_host(b))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn the_kernel_matches_burns_softmax_in_value_and_gradient() {
+        let device = Device::flex().autodiff();
+        device.seed(5);
+        let x = Tensor::<4>::random([2, 3, 5, 7], Distribution::Normal(0.0, 3.0), &device);
+        let w = Tensor::<4>::random([2, 3, 5, 7], Distribution::Normal(0.0, 1.0), &device);
+        assert!(is_autodiff_flex(&x));
+        let grad_of = |fused_path: bool| {
+            let x = x.clone().require_grad();
+            let y = if fused_path {
+                fused(&x).expect("autodiff flex")
+            } else {
+                softmax(x.clone(), 3)
+            };
+            let grads = (y.clone() * w.clone()).sum().backward();
+            (y.inner(), x.grad(&grads).expect("a gradient"))
+        };
+        let (yf, gf) = grad_of(true);
+        let (yr, gr) = grad_of(false);
+        assert!(max_abs_diff(yf.clone(), yr) < 1e-6);
+        assert!(to_host(gr.clone()).iter().any(|g| g.abs() > 1e-2));
+        assert!(max_abs_diff(gf, gr) < 1e-5);
+        // Rows sum to one.
+        let sums = to_host(yf.sum_dim(3));
+        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5));
+        // Inference (no autodiff) takes the kernel too.
+        let plain = Tensor::<4>::random(
+            [2, 3, 5, 7],
+            Distribution::Normal(0.0, 3.0),
+            &Device::flex(),
+        );
+        let fused_plain = fused(&plain).expect("flex");
+        assert!(max_abs_diff(fused_plain, softmax(plain, 3)) < 1e-6);
+    }
+}
