@@ -265,6 +265,54 @@ fn leaky_backward(q: [f32; 3], d: [f32; 3], g: [f32; 3]) -> ([f32; 3], [f32; 3])
     (gq, gd)
 }
 
+/// One edge's leaky ReLU, accumulated: `e` `[3, 2C]` (C features, then C directions) →
+/// `acc[v·C + ch] += out_v` for each channel. Written over channel slices so it vectorises.
+#[inline(always)]
+fn accumulate_leaky(e: &[f32], acc: &mut [f32]) {
+    let c2 = e.len() / 3;
+    let c = c2 / 2;
+    let (e0, rest) = e.split_at(c2);
+    let (e1, e2) = rest.split_at(c2);
+    let (a0, rest) = acc.split_at_mut(c);
+    let (a1, a2) = rest.split_at_mut(c);
+    for ch in 0..c {
+        let o = leaky(
+            [e0[ch], e1[ch], e2[ch]],
+            [e0[c + ch], e1[c + ch], e2[c + ch]],
+        );
+        a0[ch] += o[0];
+        a1[ch] += o[1];
+        a2[ch] += o[2];
+    }
+}
+
+/// One edge's leaky-ReLU backward: `e` `[3, 2C]`, the output gradient `go` `[3, C]` times
+/// `scale` → the edge gradient `ge` `[3, 2C]` (overwritten).
+#[inline(always)]
+fn edge_gradient(e: &[f32], go: &[f32], scale: f32, ge: &mut [f32]) {
+    let c2 = e.len() / 3;
+    let c = c2 / 2;
+    let (e0, rest) = e.split_at(c2);
+    let (e1, e2) = rest.split_at(c2);
+    let (g0, rest) = go.split_at(c);
+    let (g1, g2) = rest.split_at(c);
+    let (r0, rest) = ge.split_at_mut(c2);
+    let (r1, r2) = rest.split_at_mut(c2);
+    for ch in 0..c {
+        let (gq, gd) = leaky_backward(
+            [e0[ch], e1[ch], e2[ch]],
+            [e0[c + ch], e1[c + ch], e2[c + ch]],
+            [g0[ch] * scale, g1[ch] * scale, g2[ch] * scale],
+        );
+        r0[ch] = gq[0];
+        r1[ch] = gq[1];
+        r2[ch] = gq[2];
+        r0[c + ch] = gd[0];
+        r1[c + ch] = gd[1];
+        r2[c + ch] = gd[2];
+    }
+}
+
 /// Whether every neighbour lies in its point's own batch item (so items can run in parallel).
 fn neighbours_stay_in_item(g: &HostGraph) -> bool {
     let per_item = g.points * g.k;
@@ -294,21 +342,20 @@ fn split_forward(s: &SplitState) -> Vec<f32> {
     let c = c2 / 2;
     let inv_k = 1.0 / k as f32;
     let mut out = vec![0.0f32; rows * 3 * c];
-    out.par_chunks_mut(3 * c).enumerate().for_each(|(i, acc)| {
-        let oi = &own[i * 3 * c2..(i + 1) * 3 * c2];
-        for &j in &s.graph.indices[i * k..(i + 1) * k] {
-            let nj = &nb[j as usize * 3 * c2..(j as usize + 1) * 3 * c2];
-            for ch in 0..c {
-                let q = [0, 1, 2].map(|v| oi[v * c2 + ch] + nj[v * c2 + ch]);
-                let d = [0, 1, 2].map(|v| oi[v * c2 + c + ch] + nj[v * c2 + c + ch]);
-                let o = leaky(q, d);
-                for v in 0..3 {
-                    acc[v * c + ch] += o[v];
+    out.par_chunks_mut(3 * c).enumerate().for_each_init(
+        || vec![0.0f32; 3 * c2],
+        |e, (i, acc)| {
+            let oi = &own[i * 3 * c2..(i + 1) * 3 * c2];
+            for &j in &s.graph.indices[i * k..(i + 1) * k] {
+                let nj = &nb[j as usize * 3 * c2..(j as usize + 1) * 3 * c2];
+                for ((x, a), b) in e.iter_mut().zip(oi).zip(nj) {
+                    *x = a + b;
                 }
+                accumulate_leaky(e, acc);
             }
-        }
-        acc.iter_mut().for_each(|a| *a *= inv_k);
-    });
+            acc.iter_mut().for_each(|a| *a *= inv_k);
+        },
+    );
     out
 }
 
@@ -323,36 +370,31 @@ fn split_backward(s: &SplitState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let inv_k = 1.0 / g.k as f32;
     let mut g_own = vec![0.0f32; own.len()];
     let mut g_nb = vec![0.0f32; nb.len()];
+    let w = 3 * c2;
     // Rows [lo, lo + count) of the output; neighbour gradients land at `j − nb_offset`.
     let run = |lo: usize, count: usize, g_own: &mut [f32], g_nb: &mut [f32], nb_offset: usize| {
+        let mut e = vec![0.0f32; w];
+        let mut ge = vec![0.0f32; w];
         for i in lo..lo + count {
-            let oi = &own[i * 3 * c2..(i + 1) * 3 * c2];
+            let oi = &own[i * w..(i + 1) * w];
             let gi = &grad[i * 3 * c..(i + 1) * 3 * c];
             for &j in &g.indices[i * g.k..(i + 1) * g.k] {
                 let j = j as usize;
-                let nj = &nb[j * 3 * c2..(j + 1) * 3 * c2];
-                let jr = j - nb_offset;
-                for ch in 0..c {
-                    let q = [0, 1, 2].map(|v| oi[v * c2 + ch] + nj[v * c2 + ch]);
-                    let d = [0, 1, 2].map(|v| oi[v * c2 + c + ch] + nj[v * c2 + c + ch]);
-                    let go = [0, 1, 2].map(|v| gi[v * c + ch] * inv_k);
-                    let (gq, gd) = leaky_backward(q, d, go);
-                    for v in 0..3 {
-                        let (iq, id) = (
-                            (i - lo) * 3 * c2 + v * c2 + ch,
-                            (i - lo) * 3 * c2 + v * c2 + c + ch,
-                        );
-                        g_own[iq] += gq[v];
-                        g_own[id] += gd[v];
-                        g_nb[jr * 3 * c2 + v * c2 + ch] += gq[v];
-                        g_nb[jr * 3 * c2 + v * c2 + c + ch] += gd[v];
-                    }
+                let nj = &nb[j * w..(j + 1) * w];
+                for ((x, a), b) in e.iter_mut().zip(oi).zip(nj) {
+                    *x = a + b;
                 }
+                edge_gradient(&e, gi, inv_k, &mut ge);
+                let go = &mut g_own[(i - lo) * w..(i - lo + 1) * w];
+                go.iter_mut().zip(&ge).for_each(|(a, x)| *a += x);
+                let jr = j - nb_offset;
+                let gn = &mut g_nb[jr * w..(jr + 1) * w];
+                gn.iter_mut().zip(&ge).for_each(|(a, x)| *a += x);
             }
         }
     };
     if neighbours_stay_in_item(g) {
-        let item = g.points * 3 * c2;
+        let item = g.points * w;
         g_own
             .par_chunks_mut(item.max(1))
             .zip(g_nb.par_chunks_mut(item.max(1)))
@@ -458,14 +500,7 @@ fn points_forward(s: &PointsState) -> Vec<f32> {
             for &j in &g.indices[i * g.k..(i + 1) * g.k] {
                 let xj = point(&p, j as usize);
                 point_edge(xi, xj, cross(xi, xj), &w, e);
-                for ch in 0..c {
-                    let q = [0, 1, 2].map(|v| e[v * c2 + ch]);
-                    let d = [0, 1, 2].map(|v| e[v * c2 + c + ch]);
-                    let o = leaky(q, d);
-                    for v in 0..3 {
-                        acc[v * c + ch] += o[v];
-                    }
-                }
+                accumulate_leaky(e, acc);
             }
             acc.iter_mut().for_each(|a| *a *= inv_k);
         },
@@ -502,16 +537,7 @@ fn points_backward(s: &PointsState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
                 let xj = point(&p, j);
                 let cr = cross(xi, xj);
                 point_edge(xi, xj, cr, &w, &mut e);
-                for ch in 0..c {
-                    let q = [0, 1, 2].map(|v| e[v * c2 + ch]);
-                    let d = [0, 1, 2].map(|v| e[v * c2 + c + ch]);
-                    let go = [0, 1, 2].map(|v| gi[v * c + ch] * inv_k);
-                    let (gq, gd) = leaky_backward(q, d, go);
-                    for v in 0..3 {
-                        ge[v * c2 + ch] = gq[v];
-                        ge[v * c2 + c + ch] = gd[v];
-                    }
-                }
+                edge_gradient(&e, gi, inv_k, &mut ge);
                 let own = &mut as_own[(i - lo) * 3 * c2..(i - lo + 1) * 3 * c2];
                 own.iter_mut().zip(&ge).for_each(|(a, x)| *a += x);
                 let nb = &mut as_neighbour[(j - lo) * 3 * c2..(j - lo + 1) * 3 * c2];
