@@ -28,6 +28,9 @@ pub fn is_autodiff_flex<const D: usize>(x: &Tensor<D>) -> bool {
     x.clone().try_into_primitive::<Autodiff<Flex>>().is_ok()
 }
 
+/// Rows per parallel task (a row is well under a microsecond).
+const ROWS_PER_TASK: usize = 256;
+
 fn fused<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
     let row = x.dims()[D - 1];
     if let Ok(t) = x.clone().try_into_primitive::<Autodiff<Flex>>() {
@@ -63,6 +66,7 @@ fn forward(x: &FlexTensor, row: usize) -> FlexTensor {
     let mut out = vec![0.0f32; xs.len()];
     out.par_chunks_mut(row.max(1))
         .zip(xs.par_chunks(row.max(1)))
+        .with_min_len(ROWS_PER_TASK)
         .for_each(|(o, r)| {
             let max = r.iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let mut sum = 0.0f32;
@@ -94,6 +98,7 @@ impl Backward<Flex, 1> for SoftmaxBackward {
         let mut dx = vec![0.0f32; ps.len()];
         dx.par_chunks_mut(row.max(1))
             .zip(ps.par_chunks(row.max(1)).zip(gs.par_chunks(row.max(1))))
+            .with_min_len(ROWS_PER_TASK)
             .for_each(|(d, (pr, gr))| {
                 let dot: f32 = pr.iter().zip(gr).map(|(a, b)| a * b).sum();
                 for ((di, &pi), &gi) in d.iter_mut().zip(pr).zip(gr) {

@@ -36,6 +36,9 @@ const DIRECTION_EPS: f32 = 1e-6;
 /// 1 − slope of the VN leaky ReLU (slope 0.2, as [`vn_leaky_relu`]).
 const BETA: f32 = 0.8;
 
+/// Points per parallel task: fewer splits of the work (each point is only a few microseconds).
+const ROWS_PER_TASK: usize = 64;
+
 /// A static kNN graph, on the host (for the fused kernel) and as an index tensor (for the
 /// composed reference).
 #[derive(Clone, Debug)]
@@ -342,20 +345,23 @@ fn split_forward(s: &SplitState) -> Vec<f32> {
     let c = c2 / 2;
     let inv_k = 1.0 / k as f32;
     let mut out = vec![0.0f32; rows * 3 * c];
-    out.par_chunks_mut(3 * c).enumerate().for_each_init(
-        || vec![0.0f32; 3 * c2],
-        |e, (i, acc)| {
-            let oi = &own[i * 3 * c2..(i + 1) * 3 * c2];
-            for &j in &s.graph.indices[i * k..(i + 1) * k] {
-                let nj = &nb[j as usize * 3 * c2..(j as usize + 1) * 3 * c2];
-                for ((x, a), b) in e.iter_mut().zip(oi).zip(nj) {
-                    *x = a + b;
+    out.par_chunks_mut(3 * c)
+        .enumerate()
+        .with_min_len(ROWS_PER_TASK)
+        .for_each_init(
+            || vec![0.0f32; 3 * c2],
+            |e, (i, acc)| {
+                let oi = &own[i * 3 * c2..(i + 1) * 3 * c2];
+                for &j in &s.graph.indices[i * k..(i + 1) * k] {
+                    let nj = &nb[j as usize * 3 * c2..(j as usize + 1) * 3 * c2];
+                    for ((x, a), b) in e.iter_mut().zip(oi).zip(nj) {
+                        *x = a + b;
+                    }
+                    accumulate_leaky(e, acc);
                 }
-                accumulate_leaky(e, acc);
-            }
-            acc.iter_mut().for_each(|a| *a *= inv_k);
-        },
-    );
+                acc.iter_mut().for_each(|a| *a *= inv_k);
+            },
+        );
     out
 }
 
@@ -493,18 +499,21 @@ fn points_forward(s: &PointsState) -> Vec<f32> {
     let inv_k = 1.0 / g.k as f32;
     let rows = g.batch * g.points;
     let mut out = vec![0.0f32; rows * 3 * c];
-    out.par_chunks_mut(3 * c).enumerate().for_each_init(
-        || vec![0.0f32; 3 * c2],
-        |e, (i, acc)| {
-            let xi = point(&p, i);
-            for &j in &g.indices[i * g.k..(i + 1) * g.k] {
-                let xj = point(&p, j as usize);
-                point_edge(xi, xj, cross(xi, xj), &w, e);
-                accumulate_leaky(e, acc);
-            }
-            acc.iter_mut().for_each(|a| *a *= inv_k);
-        },
-    );
+    out.par_chunks_mut(3 * c)
+        .enumerate()
+        .with_min_len(ROWS_PER_TASK)
+        .for_each_init(
+            || vec![0.0f32; 3 * c2],
+            |e, (i, acc)| {
+                let xi = point(&p, i);
+                for &j in &g.indices[i * g.k..(i + 1) * g.k] {
+                    let xj = point(&p, j as usize);
+                    point_edge(xi, xj, cross(xi, xj), &w, e);
+                    accumulate_leaky(e, acc);
+                }
+                acc.iter_mut().for_each(|a| *a *= inv_k);
+            },
+        );
     out
 }
 
