@@ -4,6 +4,7 @@
 //! Transforms are named `target_from_source` (e.g. `world_from_mug`).
 
 pub mod episode;
+pub mod error_line;
 pub mod eval;
 pub mod geometry;
 pub mod infer;

@@ -334,4 +334,6 @@ fn init_starts_from_given_weights_and_rejects_other_configs_or_missing_files() {
         err.contains("/nonexistent/w") && err.lines().count() == 1 && !err.contains("panicked"),
         "{err}"
     );
+    // The cause is said once, not once by the error and again by its source.
+    assert_eq!(err.matches("(os error").count(), 1, "{err}");
 }

@@ -33,7 +33,10 @@ fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
         Err(err) => {
-            eprintln!("taxposed: error: {err:#}");
+            eprintln!(
+                "taxposed: error: {}",
+                taxposed::error_line::error_line(err.as_ref())
+            );
             ExitCode::FAILURE
         }
     }

@@ -109,19 +109,7 @@ fn run() -> Result<ExitCode> {
     })
 }
 
-/// The error and its causes on one line, each cause only where its text is not already there
-/// (library errors often repeat their source in their own message).
+/// The error and its causes on one line ([`taxposed::error_line::error_line`]).
 pub fn one_line(e: &anyhow::Error) -> String {
-    let mut line = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if line.contains(&text) {
-            continue;
-        }
-        if !line.is_empty() {
-            line.push_str(": ");
-        }
-        line.push_str(&text);
-    }
-    line
+    taxposed::error_line::error_line(e.as_ref())
 }
