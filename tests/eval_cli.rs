@@ -215,3 +215,62 @@ fn eval_sweep_adds_its_columns_for_the_learned_prior_only() {
     assert!((mean - sweep["success_under_prior"].as_f64().unwrap()).abs() < 1e-12);
     assert!(r["rows"][1].get("sweep").is_none());
 }
+
+#[test]
+fn models_of_one_variant_need_labels_and_get_them_in_their_rows() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let eval = |extra: &[&str]| {
+        Command::new(bin())
+            .args(["eval", "--racks", "1", "--episodes", "1", "--samples", "2"])
+            .args(["--seed", "4", "--quiet", "--model"])
+            .arg(&weights)
+            .arg("--model")
+            .arg(&weights)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+
+    // Two rows that the table would not tell apart: refused in one line, before any scene.
+    let o = eval(&[]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.lines().count() == 1 && err.contains("--label") && err.contains("learned prior"),
+        "{err}"
+    );
+    assert!(o.stdout.is_empty());
+
+    // More labels than models: one line.
+    let o = eval(&["--label", "a", "--label", "b", "--label", "c"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.lines().count() == 1 && err.contains("3 labels for 2"),
+        "{err}"
+    );
+
+    // Each label names its model's rows, and the uniform-prior row says whose decoder it shares.
+    let o = eval(&[
+        "--label",
+        "trained upright",
+        "--label",
+        "trained arbitrary",
+        "--with-uniform-prior",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    let rows: Vec<&str> = table.lines().skip(2).collect();
+    assert_eq!(rows.len(), 4, "{table}");
+    assert!(rows[0].starts_with("trained upright "), "{table}");
+    assert!(
+        rows[1].starts_with("trained upright (uniform prior) "),
+        "{table}"
+    );
+    assert!(rows[2].starts_with("trained arbitrary "), "{table}");
+    assert!(
+        rows[3].starts_with("trained arbitrary (uniform prior) "),
+        "{table}"
+    );
+}

@@ -100,6 +100,14 @@ impl EvalModel {
         })
     }
 
+    /// The same model under the table label `label` (its ablation rows build on it).
+    pub fn labelled(self, label: &str) -> Self {
+        Self {
+            label: label.to_string(),
+            ..self
+        }
+    }
+
     /// For a learned-prior model: the same weights with the prior replaced by the uniform
     /// prior (the uniform-prior variant of TAX-PoseD sharing this decoder); `None` otherwise.
     pub fn with_uniform_prior(&self) -> Option<Self> {
@@ -117,7 +125,13 @@ impl EvalModel {
         // A uniform prior has no mode: p_A is sampled, as p_B.
         config.action_latent = None;
         Some(Self {
-            label: format!("{} (same weights)", variant_label(Variant::UniformPrior)),
+            // Under its variant's label the row keeps its table name; under a label of its
+            // own it says whose weights it shares.
+            label: if self.label == variant_label(Variant::LearnedPrior) {
+                format!("{} (same weights)", variant_label(Variant::UniformPrior))
+            } else {
+                format!("{} (uniform prior)", self.label)
+            },
             weights: self.weights.clone(),
             weights_sha256: self.weights_sha256.clone(),
             predictor: Predictor::from_network(network, config),

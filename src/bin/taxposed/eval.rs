@@ -17,6 +17,11 @@ pub struct EvalArgs {
     /// Default: the shipped TAX-PoseD weights in assets/.
     #[arg(long = "model", alias = "weights")]
     pub models: Vec<PathBuf>,
+    /// Table label of the `--model` in the same position (repeat in order; the models without
+    /// one are labelled by their variant, e.g. `TAX-PoseD (learned prior)`). Two models of one
+    /// variant need labels: the table would not tell them apart.
+    #[arg(long = "label")]
+    pub labels: Vec<String>,
     /// Rack counts of the test scenes, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
     pub racks: Vec<usize>,
@@ -76,10 +81,20 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     } else {
         args.models.clone()
     };
+    if args.labels.len() > paths.len() {
+        anyhow::bail!(
+            "--label: {} labels for {} --model weights; give at most one label per model, in order",
+            args.labels.len(),
+            paths.len()
+        );
+    }
     let mut models = Vec::with_capacity(paths.len());
-    for path in paths {
-        let model =
+    for (i, path) in paths.into_iter().enumerate() {
+        let mut model =
             EvalModel::load(&path).with_context(|| format!("--model {}", path.display()))?;
+        if let Some(label) = args.labels.get(i) {
+            model = model.labelled(label);
+        }
         let uniform = if args.with_uniform_prior {
             model.with_uniform_prior()
         } else {
@@ -115,6 +130,14 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         models.extend(fixed_anchor);
         models.extend(uniform);
         models.extend(ablations);
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(m) = models.iter().find(|m| !seen.insert(m.label.as_str())) {
+        anyhow::bail!(
+            "--model {}: a second row labelled `{}`; give each model its own --label",
+            m.weights.display(),
+            m.label
+        );
     }
     let opts = EvalOptions {
         racks: args.racks.clone(),
