@@ -201,21 +201,22 @@ impl RefLayerNorm {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::test_tensors::{normal, uniform};
     use burn::module::RunningState;
 
     /// A BatchNorm over `c` channels with the given γ, β and running statistics.
     fn norm(c: usize, seed: u64, device: &Device) -> BatchNorm {
-        device.seed(seed);
-        let r =
-            |lo, hi| Tensor::<1>::random([c], burn::tensor::Distribution::Uniform(lo, hi), device);
+        let r = |lo, hi, k| uniform([c], lo, hi, seed * 4 + k, device);
         let mut n = BatchNormConfig::new(c).init(device);
-        n.gamma = Param::from_tensor(r(0.5, 1.5));
-        n.beta = Param::from_tensor(r(-0.5, 0.5));
-        n.running_mean = RunningState::new(r(-0.2, 0.2));
-        n.running_var = RunningState::new(r(0.5, 2.0));
+        n.gamma = Param::from_tensor(r(0.5, 1.5, 0));
+        n.beta = Param::from_tensor(r(-0.5, 0.5, 1));
+        n.running_mean = RunningState::new(r(-0.2, 0.2, 2));
+        n.running_var = RunningState::new(r(0.5, 2.0, 3));
         n
     }
 
+    /// Device-side on purpose: it reads gradients of autodiff tensors after `backward`, which
+    /// the host-side [`crate::model::test_tensors::max_abs_diff`] cannot.
     fn max_abs_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
         (a - b).abs().max().into_scalar::<f32>()
     }
@@ -224,17 +225,8 @@ mod tests {
     fn row_batch_norm_matches_burns_in_training_and_inference() {
         let dev = Device::flex().autodiff();
         let (rows, c) = (37, 5);
-        dev.seed(3);
-        let x = Tensor::<2>::random(
-            [rows, c],
-            burn::tensor::Distribution::Normal(1.0, 2.0),
-            &dev,
-        );
-        let w = Tensor::<2>::random(
-            [rows, c],
-            burn::tensor::Distribution::Normal(0.0, 1.0),
-            &dev,
-        );
+        let x = normal([rows, c], 1.0, 2.0, 3, &dev);
+        let w = normal([rows, c], 0.0, 1.0, 4, &dev);
         let (ours, theirs) = (norm(c, 7, &dev), norm(c, 7, &dev));
 
         // Training: output, input gradient, γ/β gradients and the running statistics.

@@ -19,6 +19,8 @@ pub mod network;
 pub mod prior;
 pub mod procrustes;
 pub mod softmax_rows;
+#[cfg(test)]
+pub mod test_tensors;
 pub mod training;
 pub mod transformer;
 pub mod vector_neurons;

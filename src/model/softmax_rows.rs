@@ -114,22 +114,13 @@ impl Backward<Flex, 1> for SoftmaxBackward {
 mod tests {
     use super::*;
     use crate::model::layers::to_host;
-    use burn::tensor::Distribution;
-
-    fn max_abs_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
-        to_host(a)
-            .iter()
-            .zip(to_host(b))
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f32::max)
-    }
+    use crate::model::test_tensors::{max_abs_diff, normal};
 
     #[test]
     fn the_kernel_matches_burns_softmax_in_value_and_gradient() {
         let device = Device::flex().autodiff();
-        device.seed(5);
-        let x = Tensor::<4>::random([2, 3, 5, 7], Distribution::Normal(0.0, 3.0), &device);
-        let w = Tensor::<4>::random([2, 3, 5, 7], Distribution::Normal(0.0, 1.0), &device);
+        let x = normal([2, 3, 5, 7], 0.0, 3.0, 5, &device);
+        let w = normal([2, 3, 5, 7], 0.0, 1.0, 6, &device);
         assert!(is_autodiff_flex(&x));
         let grad_of = |fused_path: bool| {
             let x = x.clone().require_grad();
@@ -150,11 +141,7 @@ mod tests {
         let sums = to_host(yf.sum_dim(3));
         assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5));
         // Inference (no autodiff) takes the kernel too.
-        let plain = Tensor::<4>::random(
-            [2, 3, 5, 7],
-            Distribution::Normal(0.0, 3.0),
-            &Device::flex(),
-        );
+        let plain = normal([2, 3, 5, 7], 0.0, 3.0, 7, &Device::flex());
         let fused_plain = fused(&plain).expect("flex");
         assert!(max_abs_diff(fused_plain, softmax(plain, 3)) < 1e-6);
     }

@@ -182,16 +182,15 @@ impl VnEdge {
 mod tests {
     use super::*;
     use crate::model::layers::to_host;
-    use burn::tensor::Distribution;
+    use crate::model::test_tensors::normal;
 
     #[test]
     fn the_split_global_block_equals_the_block_on_the_concatenation() {
         let device = Device::flex();
-        device.seed(3);
         let (b, n, c_l, c_g) = (2, 7, 6, 6);
         let block = VnLeaky::new(c_l + c_g, 5, &device);
-        let local = Tensor::<4>::random([b, n, 3, c_l], Distribution::Normal(0.0, 1.0), &device);
-        let global = Tensor::<3>::random([b, 3, c_g], Distribution::Normal(0.0, 1.0), &device);
+        let local = normal([b, n, 3, c_l], 0.0, 1.0, 1, &device);
+        let global = normal([b, 3, c_g], 0.0, 1.0, 2, &device);
         let cat = Tensor::cat(
             vec![
                 local.clone(),

@@ -632,7 +632,7 @@ mod tests {
     use super::*;
     use crate::model::knn::knn_indices;
     use crate::model::layers::to_host;
-    use burn::tensor::Distribution;
+    use crate::model::test_tensors::{max_abs_diff, normal};
 
     const B: usize = 2;
     const N: usize = 24;
@@ -642,14 +642,6 @@ mod tests {
     fn graph(points: &Tensor<3>) -> EdgeGraph {
         let host = to_host(points.clone());
         EdgeGraph::new(&knn_indices(&host, B, N, 3, K), B, N, K, &points.device())
-    }
-
-    fn max_abs_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
-        to_host(a)
-            .iter()
-            .zip(to_host(b))
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f32::max)
     }
 
     fn max_abs<const D: usize>(a: Tensor<D>) -> f32 {
@@ -666,14 +658,12 @@ mod tests {
     }
 
     fn inputs(device: &Device) -> Inputs {
-        device.seed(7);
-        let normal = Distribution::Normal(0.0, 1.0);
         Inputs {
-            points: Tensor::random([B, N, 3], normal, device),
-            mix: Tensor::random([3, 2 * C], normal, device),
-            own: Tensor::random([B, N, 3, 2 * C], normal, device),
-            neighbour: Tensor::random([B, N, 3, 2 * C], normal, device),
-            weights: Tensor::random([B, N, 3, C], normal, device),
+            points: normal([B, N, 3], 0.0, 1.0, 70, device),
+            mix: normal([3, 2 * C], 0.0, 1.0, 71, device),
+            own: normal([B, N, 3, 2 * C], 0.0, 1.0, 72, device),
+            neighbour: normal([B, N, 3, 2 * C], 0.0, 1.0, 73, device),
+            weights: normal([B, N, 3, C], 0.0, 1.0, 74, device),
         }
     }
 
@@ -761,12 +751,10 @@ mod tests {
         let device = Device::flex();
         let x = inputs(&device);
         let g = graph(&x.points);
-        device.seed(11);
-        let dir =
-            |dims: [usize; 4]| Tensor::<4>::random(dims, Distribution::Normal(0.0, 1.0), &device);
-        let (d_own, d_nb) = (dir([B, N, 3, 2 * C]), dir([B, N, 3, 2 * C]));
-        let d_points = dir([B, N, 3, 1]).reshape([B, N, 3]);
-        let d_mix = dir([1, 1, 3, 2 * C]).reshape([3, 2 * C]);
+        let dir = |dims: [usize; 4], seed| normal(dims, 0.0, 1.0, seed, &device);
+        let (d_own, d_nb) = (dir([B, N, 3, 2 * C], 110), dir([B, N, 3, 2 * C], 111));
+        let d_points = dir([B, N, 3, 1], 112).reshape([B, N, 3]);
+        let d_mix = dir([1, 1, 3, 2 * C], 113).reshape([3, 2 * C]);
         // Small: every edge whose ⟨q, d⟩ changes sign inside ±h bends the secant (at 1e-2 the
         // split case was 7% off, at 1e-3 1%, at 1e-4 0.04%); f32 rounding stays far below.
         let h = 1e-4;
