@@ -82,41 +82,55 @@ pub fn edge_mean_split(own: Tensor<4>, neighbour: Tensor<4>, graph: &EdgeGraph) 
 /// without checkpointing); `None` elsewhere.
 fn fused_split(own: &Tensor<4>, neighbour: &Tensor<4>, graph: &EdgeGraph) -> Option<Tensor<4>> {
     let [b, n, _, c2] = own.dims();
-    let shape = Shape::new([b, n, 3, c2 / 2]);
-    if let (Ok(o), Ok(nb)) = (
-        own.clone().try_into_primitive::<Autodiff<Flex>>(),
-        neighbour.clone().try_into_primitive::<Autodiff<Flex>>(),
+    let state = |own, neighbour| SplitState {
+        own,
+        neighbour,
+        graph: host_graph(graph),
+    };
+    fused_two(
+        own,
+        neighbour,
+        [b, n, 3, c2 / 2],
+        SplitBackward,
+        state,
+        split_forward,
+    )
+}
+
+/// Runs a fused op of two inputs on Flex, its output `[B, N, 3, C]`: under autodiff the forward
+/// is recorded with `backward` and the state `state(a, b)` builds from the inputs' primitives;
+/// without autodiff the forward alone runs. `None` on every other backend.
+fn fused_two<const DA: usize, const DB: usize, Bw: Backward<Flex, 2>>(
+    a: &Tensor<DA>,
+    b: &Tensor<DB>,
+    dims: [usize; 4],
+    backward: Bw,
+    state: impl Fn(FlexTensor, FlexTensor) -> Bw::State,
+    forward: impl Fn(&Bw::State) -> Vec<f32>,
+) -> Option<Tensor<4>> {
+    let shape = Shape::new(dims);
+    if let (Ok(pa), Ok(pb)) = (
+        a.clone().try_into_primitive::<Autodiff<Flex>>(),
+        b.clone().try_into_primitive::<Autodiff<Flex>>(),
     ) {
-        let state = SplitState {
-            own: o.primitive().clone(),
-            neighbour: nb.primitive().clone(),
-            graph: host_graph(graph),
-        };
-        let out = flex_tensor(split_forward(&state), shape);
-        let nodes = [o.node(), nb.node()];
-        let result = match SplitBackward
-            .prepare::<NoCheckpointing>(nodes)
+        let st = state(pa.primitive().clone(), pb.primitive().clone());
+        let out = flex_tensor(forward(&st), shape);
+        let result = match backward
+            .prepare::<NoCheckpointing>([pa.node(), pb.node()])
             .compute_bound()
             .stateful()
         {
-            OpsKind::Tracked(prep) => prep.finish(state, out),
+            OpsKind::Tracked(prep) => prep.finish(st, out),
             OpsKind::UnTracked(prep) => prep.finish(out),
         };
         return Some(Tensor::from_primitive::<Autodiff<Flex>>(result));
     }
-    if let (Ok(o), Ok(nb)) = (
-        own.clone().try_into_primitive::<Flex>(),
-        neighbour.clone().try_into_primitive::<Flex>(),
+    if let (Ok(pa), Ok(pb)) = (
+        a.clone().try_into_primitive::<Flex>(),
+        b.clone().try_into_primitive::<Flex>(),
     ) {
-        let state = SplitState {
-            own: o,
-            neighbour: nb,
-            graph: host_graph(graph),
-        };
-        return Some(Tensor::from_primitive::<Flex>(flex_tensor(
-            split_forward(&state),
-            shape,
-        )));
+        let out = flex_tensor(forward(&state(pa, pb)), shape);
+        return Some(Tensor::from_primitive::<Flex>(out));
     }
     None
 }
@@ -132,43 +146,19 @@ pub fn edge_mean_points(points: Tensor<3>, mix: Tensor<2>, graph: &EdgeGraph) ->
 fn fused_points(points: &Tensor<3>, mix: &Tensor<2>, graph: &EdgeGraph) -> Option<Tensor<4>> {
     let [b, n, _] = points.dims();
     let c2 = mix.dims()[1];
-    let shape = Shape::new([b, n, 3, c2 / 2]);
-    if let (Ok(p), Ok(m)) = (
-        points.clone().try_into_primitive::<Autodiff<Flex>>(),
-        mix.clone().try_into_primitive::<Autodiff<Flex>>(),
-    ) {
-        let state = PointsState {
-            points: p.primitive().clone(),
-            mix: m.primitive().clone(),
-            graph: host_graph(graph),
-        };
-        let out = flex_tensor(points_forward(&state), shape);
-        let nodes = [p.node(), m.node()];
-        let result = match PointsBackward
-            .prepare::<NoCheckpointing>(nodes)
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish(state, out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        };
-        return Some(Tensor::from_primitive::<Autodiff<Flex>>(result));
-    }
-    if let (Ok(p), Ok(m)) = (
-        points.clone().try_into_primitive::<Flex>(),
-        mix.clone().try_into_primitive::<Flex>(),
-    ) {
-        let state = PointsState {
-            points: p,
-            mix: m,
-            graph: host_graph(graph),
-        };
-        return Some(Tensor::from_primitive::<Flex>(flex_tensor(
-            points_forward(&state),
-            shape,
-        )));
-    }
-    None
+    let state = |points, mix| PointsState {
+        points,
+        mix,
+        graph: host_graph(graph),
+    };
+    fused_two(
+        points,
+        mix,
+        [b, n, 3, c2 / 2],
+        PointsBackward,
+        state,
+        points_forward,
+    )
 }
 
 /// The composed reference of [`edge_mean_split`], from burn's tensor ops (any backend).
