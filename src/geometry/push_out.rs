@@ -71,12 +71,100 @@ type Cell = (i64, i64, i64);
 pub struct AnchorGrid {
     cell_m: f64,
     /// Cell → the range of `points` it holds.
-    cells: HashMap<Cell, (u32, u32), BuildHasherDefault<CellHasher>>,
+    cells: CellMap,
     /// The anchor points grouped by cell, `[N_B]`, world frame, metres.
     points: Vec<Point3<f64>>,
     /// The occupied cells of a grid [`COARSE`] times coarser: a point with no occupied coarse
     /// cell around it is far from every anchor point, and the push can skip it for a while.
-    coarse: HashMap<Cell, (), BuildHasherDefault<CellHasher>>,
+    coarse: CellMap,
+}
+
+/// Most cells a [`CellMap`] lays out densely (16 MiB of ranges); a larger bounding box (a
+/// cloud with far outliers) is hashed instead.
+const MAX_DENSE_CELLS: usize = 1 << 21;
+
+/// Occupied cells → a range `(start, end)`: an array over the occupied cells' bounding box
+/// (a lookup is an index computation, 27 per point per pass), or a hash map where that box
+/// would be too large. Both answer every query alike.
+enum CellMap {
+    Dense {
+        /// The bounding box's lowest cell.
+        origin: Cell,
+        /// The box's size in cells per axis.
+        dims: [usize; 3],
+        /// Row-major over the box, x slowest; `(0, 0)` for an empty cell.
+        ranges: Vec<(u32, u32)>,
+    },
+    Sparse(HashMap<Cell, (u32, u32), BuildHasherDefault<CellHasher>>),
+}
+
+impl CellMap {
+    /// The map of `entries` (distinct cells, non-empty ranges); dense when its box holds at
+    /// most `max_dense` cells.
+    fn new(entries: &[(Cell, (u32, u32))], max_dense: usize) -> Self {
+        let sparse = || CellMap::Sparse(entries.iter().copied().collect());
+        let Some(&(first, _)) = entries.first() else {
+            return sparse();
+        };
+        let (mut lo, mut hi) = (first, first);
+        for &((x, y, z), _) in entries {
+            lo = (lo.0.min(x), lo.1.min(y), lo.2.min(z));
+            hi = (hi.0.max(x), hi.1.max(y), hi.2.max(z));
+        }
+        // Extents in i128: saturated keys (±i64::MAX) must not overflow.
+        let extent = |a: i64, b: i64| usize::try_from(i128::from(b) - i128::from(a) + 1).ok();
+        let dims = match (extent(lo.0, hi.0), extent(lo.1, hi.1), extent(lo.2, hi.2)) {
+            (Some(x), Some(y), Some(z)) => [x, y, z],
+            _ => return sparse(),
+        };
+        let total = dims[0]
+            .checked_mul(dims[1])
+            .and_then(|n| n.checked_mul(dims[2]));
+        if total.is_none_or(|n| n > max_dense) {
+            return sparse();
+        }
+        let mut map = CellMap::Dense {
+            origin: lo,
+            dims,
+            ranges: vec![(0, 0); total.unwrap_or(0)],
+        };
+        if let CellMap::Dense { ranges, .. } = &mut map {
+            for &(k, r) in entries {
+                if let Some(i) = dense_index(lo, dims, k) {
+                    ranges[i] = r;
+                }
+            }
+        }
+        map
+    }
+
+    /// The range of cell `k`, `None` when it holds no point.
+    #[inline]
+    fn get(&self, k: Cell) -> Option<(u32, u32)> {
+        match self {
+            CellMap::Dense {
+                origin,
+                dims,
+                ranges,
+            } => dense_index(*origin, *dims, k)
+                .map(|i| ranges[i])
+                .filter(|r| r.0 != r.1),
+            CellMap::Sparse(map) => map.get(&k).copied(),
+        }
+    }
+}
+
+/// Index of cell `k` in a dense box at `origin` of `dims` cells, `None` outside it.
+#[inline]
+fn dense_index(origin: Cell, dims: [usize; 3], k: Cell) -> Option<usize> {
+    let axis = |v: i64, o: i64, n: usize| {
+        let d = v.checked_sub(o)?;
+        usize::try_from(d).ok().filter(|&d| d < n)
+    };
+    let x = axis(k.0, origin.0, dims[0])?;
+    let y = axis(k.1, origin.1, dims[1])?;
+    let z = axis(k.2, origin.2, dims[2])?;
+    Some((x * dims[1] + y) * dims[2] + z)
 }
 
 /// How many fine cells make one coarse cell, per axis.
@@ -105,6 +193,11 @@ impl AnchorGrid {
 
     /// The grid of `anchor_m` (world frame, metres) for queries of radius `clearance_m`.
     pub fn new(anchor_m: &[Point3<f32>], clearance_m: f64) -> Self {
+        Self::with_dense_limit(anchor_m, clearance_m, MAX_DENSE_CELLS)
+    }
+
+    /// [`AnchorGrid::new`] with cell maps dense up to `max_dense` cells (0: always hashed).
+    fn with_dense_limit(anchor_m: &[Point3<f32>], clearance_m: f64, max_dense: usize) -> Self {
         let cell_m = clearance_m;
         let mut by_cell: HashMap<Cell, Vec<u32>, BuildHasherDefault<CellHasher>> =
             HashMap::default();
@@ -119,23 +212,25 @@ impl AnchorGrid {
                 })
                 .push(i as u32);
         }
-        let mut cells = HashMap::default();
+        let mut cells = Vec::with_capacity(order.len());
         let mut points = Vec::with_capacity(anchor_m.len());
         for k in order {
             let ids = &by_cell[&k];
             let start = points.len() as u32;
             points.extend(ids.iter().map(|&i| anchor_m[i as usize].cast::<f64>()));
-            cells.insert(k, (start, points.len() as u32));
+            cells.push((k, (start, points.len() as u32)));
         }
-        let mut coarse = HashMap::default();
-        for p in &points {
-            coarse.insert(Self::key(cell_m * COARSE, p), ());
-        }
+        let mut coarse: Vec<(Cell, (u32, u32))> = points
+            .iter()
+            .map(|p| (Self::key(cell_m * COARSE, p), (0, 1)))
+            .collect();
+        coarse.sort_unstable_by_key(|e| e.0);
+        coarse.dedup_by_key(|e| e.0);
         Self {
             cell_m,
-            cells,
+            cells: CellMap::new(&cells, max_dense),
             points,
-            coarse,
+            coarse: CellMap::new(&coarse, max_dense),
         }
     }
 
@@ -146,11 +241,13 @@ impl AnchorGrid {
         (-1..=1i64).any(|dx| {
             (-1..=1i64).any(|dy| {
                 (-1..=1i64).any(|dz| {
-                    self.coarse.contains_key(&(
-                        x.saturating_add(dx),
-                        y.saturating_add(dy),
-                        z.saturating_add(dz),
-                    ))
+                    self.coarse
+                        .get((
+                            x.saturating_add(dx),
+                            y.saturating_add(dy),
+                            z.saturating_add(dz),
+                        ))
+                        .is_some()
                 })
             })
         })
@@ -169,7 +266,7 @@ impl AnchorGrid {
                         y.saturating_add(dy),
                         z.saturating_add(dz),
                     );
-                    let Some(&(start, end)) = self.cells.get(&k) else {
+                    let Some((start, end)) = self.cells.get(k) else {
                         continue;
                     };
                     for q in &self.points[start as usize..end as usize] {
@@ -508,6 +605,42 @@ mod tests {
             moved += usize::from(fast.iterations > 0);
         }
         assert!(moved >= 3, "most poses must need a push ({moved})");
+    }
+
+    #[test]
+    fn the_dense_and_the_hashed_grid_push_alike_bit_for_bit() {
+        let anchor: Vec<Point3<f32>> = (0..3000)
+            .map(|i| {
+                let t = i as f32 * 0.61;
+                let z = (i as f32 * 0.00011) % 0.3;
+                Point3::new(0.01 * t.cos(), 0.01 * t.sin(), z)
+            })
+            .collect();
+        let action = plane(0.0, 0.004, 12);
+        let cfg = PushOutConfig::wide();
+        let dense = AnchorGrid::new(&anchor, cfg.clearance_m);
+        let hashed = AnchorGrid::with_dense_limit(&anchor, cfg.clearance_m, 0);
+        assert!(matches!(dense.cells, CellMap::Dense { .. }));
+        assert!(matches!(dense.coarse, CellMap::Dense { .. }));
+        assert!(matches!(hashed.cells, CellMap::Sparse(_)));
+        let mut moved = 0;
+        for i in 0..8 {
+            let pose = Isometry3::new(
+                Vector3::new(0.003 * i as f64, -0.002, 0.04 * i as f64),
+                Vector3::new(0.2 * i as f64, 0.1, 0.7),
+            );
+            let a = push_out_in(&dense, &action, &pose, &cfg);
+            assert_eq!(a, push_out_in(&hashed, &action, &pose, &cfg), "pose {i}");
+            moved += usize::from(a.iterations > 0);
+        }
+        assert!(moved >= 4, "most poses must need a push ({moved})");
+        // Queries far outside the dense box (and saturated keys) find nothing, as hashed.
+        for q in [Point3::new(5.0, 0.0, 0.0), Point3::new(-1e300, 1e300, 0.0)] {
+            assert_eq!(dense.within(&q, |_, _| panic!("no point is near")), {
+                hashed.within(&q, |_, _| panic!("no point is near"))
+            });
+            assert!(!dense.coarse_near(&q) && !hashed.coarse_near(&q));
+        }
     }
 
     #[test]
