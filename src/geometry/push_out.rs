@@ -574,17 +574,22 @@ mod tests {
         }
     }
 
-    #[test]
-    fn skipping_far_points_changes_nothing_bit_for_bit() {
-        // A post-like column of anchor points and a wide action patch sunk into it, plus a
-        // far part that the bounds skip.
-        let anchor: Vec<Point3<f32>> = (0..3000)
+    /// 3000 anchor points on a post-like column: radius 1 cm, 30 cm tall.
+    fn post_column() -> Vec<Point3<f32>> {
+        (0..3000)
             .map(|i| {
                 let t = i as f32 * 0.61;
                 let z = (i as f32 * 0.00011) % 0.3;
                 Point3::new(0.01 * t.cos(), 0.01 * t.sin(), z)
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn skipping_far_points_changes_nothing_bit_for_bit() {
+        // A post-like column of anchor points and a wide action patch sunk into it, plus a
+        // far part that the bounds skip.
+        let anchor = post_column();
         let mut action = plane(0.0, 0.004, 12);
         action.extend(
             plane(0.0, 0.01, 4)
@@ -609,13 +614,7 @@ mod tests {
 
     #[test]
     fn the_dense_and_the_hashed_grid_push_alike_bit_for_bit() {
-        let anchor: Vec<Point3<f32>> = (0..3000)
-            .map(|i| {
-                let t = i as f32 * 0.61;
-                let z = (i as f32 * 0.00011) % 0.3;
-                Point3::new(0.01 * t.cos(), 0.01 * t.sin(), z)
-            })
-            .collect();
+        let anchor = post_column();
         let action = plane(0.0, 0.004, 12);
         let cfg = PushOutConfig::wide();
         let dense = AnchorGrid::new(&anchor, cfg.clearance_m);

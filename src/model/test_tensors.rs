@@ -17,17 +17,12 @@ pub fn normal<const D: usize>(
     seed: u64,
     device: &Device,
 ) -> Tensor<D> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let n: usize = dims.iter().product();
-    let vals = (0..n)
-        .map(|_| {
-            let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]: ln stays finite
-            let u2: f64 = rng.random();
-            let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
-            mean + std * z as f32
-        })
-        .collect();
-    float_tensor(vals, dims, device)
+    draw(dims, seed, device, |rng| {
+        let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]: ln stays finite
+        let u2: f64 = rng.random();
+        let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        mean + std * z as f32
+    })
 }
 
 /// `dims` values from U[lo, hi) on ChaCha8 seeded with `seed`, row-major.
@@ -38,9 +33,19 @@ pub fn uniform<const D: usize>(
     seed: u64,
     device: &Device,
 ) -> Tensor<D> {
+    draw(dims, seed, device, |rng| rng.random_range(lo..hi))
+}
+
+/// A `dims` tensor of `value(rng)` drawn in row-major order from ChaCha8 seeded with `seed`.
+fn draw<const D: usize>(
+    dims: [usize; D],
+    seed: u64,
+    device: &Device,
+    mut value: impl FnMut(&mut ChaCha8Rng) -> f32,
+) -> Tensor<D> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n: usize = dims.iter().product();
-    let vals = (0..n).map(|_| rng.random_range(lo..hi)).collect();
+    let vals = (0..n).map(|_| value(&mut rng)).collect();
     float_tensor(vals, dims, device)
 }
 
