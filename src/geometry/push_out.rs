@@ -119,23 +119,22 @@ impl CellMap {
         };
         let total = dims[0]
             .checked_mul(dims[1])
-            .and_then(|n| n.checked_mul(dims[2]));
-        if total.is_none_or(|n| n > max_dense) {
+            .and_then(|n| n.checked_mul(dims[2]))
+            .filter(|&n| n <= max_dense);
+        let Some(total) = total else {
             return sparse();
-        }
-        let mut map = CellMap::Dense {
-            origin: lo,
-            dims,
-            ranges: vec![(0, 0); total.unwrap_or(0)],
         };
-        if let CellMap::Dense { ranges, .. } = &mut map {
-            for &(k, r) in entries {
-                if let Some(i) = dense_index(lo, dims, k) {
-                    ranges[i] = r;
-                }
+        let mut ranges = vec![(0, 0); total];
+        for &(k, r) in entries {
+            if let Some(i) = dense_index(lo, dims, k) {
+                ranges[i] = r;
             }
         }
-        map
+        CellMap::Dense {
+            origin: lo,
+            dims,
+            ranges,
+        }
     }
 
     /// The range of cell `k`, `None` when it holds no point.
@@ -220,6 +219,7 @@ impl AnchorGrid {
             points.extend(ids.iter().map(|&i| anchor_m[i as usize].cast::<f64>()));
             cells.push((k, (start, points.len() as u32)));
         }
+        // Only occupancy matters for the coarse cells: each gets the non-empty range (0, 1).
         let mut coarse: Vec<(Cell, (u32, u32))> = points
             .iter()
             .map(|p| (Self::key(cell_m * COARSE, p), (0, 1)))
