@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use crate::episode::{Mesh, Target};
-use crate::geometry::pose_error::closest;
+use crate::geometry::pose_error::{closest, displacement_m};
 use crate::ranking::{rank, Plausibility, RANKING};
 
 /// The rack a target belongs to: the part of its name before the first `/`
@@ -34,8 +34,15 @@ pub struct SampleScore {
     pub closest_target: Option<String>,
     /// Rotation error to the closest target, degrees.
     pub rotation_error_deg: Option<f64>,
-    /// Translation error to the closest target, metres.
+    /// Translation error to the closest target, metres (the paper's: the translation of
+    /// `T̂⁻¹ T*`, which also carries the world origin's displacement; see
+    /// [`displacement_m`]).
     pub translation_error_m: Option<f64>,
+    /// How far apart this placement and the closest target put the observed mug's centroid,
+    /// metres: the translation error at the mug, free of the world frame. `None` without
+    /// targets or a centroid (and in reports written before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centroid_error_m: Option<f64>,
     /// What the observation alone says about this placement (see [`crate::ranking`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plausibility: Option<Plausibility>,
@@ -43,23 +50,25 @@ pub struct SampleScore {
 
 impl SampleScore {
     /// Scores a predicted cross-pose `placed_from_observed` against the valid `targets`, with
-    /// the oracle's verdict (`success`, `failure`) where there is one.
+    /// the oracle's verdict (`success`, `failure`) where there is one; `action_centroid_m` is
+    /// the observed mug's centroid (world frame, metres), for [`Self::centroid_error_m`].
     pub fn new(
         transform: &Isometry3<f64>,
         targets: &[Target],
+        action_centroid_m: Option<&Point3<f64>>,
         success: Option<bool>,
         failure: Option<String>,
     ) -> Self {
-        let nearest = closest(
-            transform,
-            targets.iter().map(|t| (&t.transform, t.name.as_str())),
-        );
+        let nearest = closest(transform, targets.iter().map(|t| (&t.transform, t)));
         Self {
             success,
             failure,
-            closest_target: nearest.map(|(name, _)| name.to_owned()),
+            closest_target: nearest.map(|(t, _)| t.name.clone()),
             rotation_error_deg: nearest.map(|(_, e)| e.rotation_deg),
             translation_error_m: nearest.map(|(_, e)| e.translation_m),
+            centroid_error_m: nearest
+                .zip(action_centroid_m)
+                .map(|((t, _), c)| displacement_m(transform, &t.transform, c)),
             plausibility: None,
         }
     }
@@ -268,6 +277,13 @@ pub struct Summary {
     pub translation_error_m_mean: f64,
     /// Median of the same, metres.
     pub translation_error_m_median: f64,
+    /// Mean of the first sample's [`SampleScore::centroid_error_m`], metres (`None` where no
+    /// first sample has it: reports written before it).
+    #[serde(default)]
+    pub centroid_error_m_mean: Option<f64>,
+    /// Median of the same, metres.
+    #[serde(default)]
+    pub centroid_error_m_median: Option<f64>,
     /// Mean over episodes of the share of racks that at least one of the K samples landed on.
     pub coverage: f64,
     /// Mean over episodes of the prior's anchor mass on each rack, racks sorted by name (None
@@ -288,6 +304,7 @@ impl Summary {
             .iter()
             .filter_map(|s| s.translation_error_m)
             .collect();
+        let at_centroid: Vec<f64> = firsts.iter().filter_map(|s| s.centroid_error_m).collect();
         let shares: Vec<f64> = episodes.iter().map(EpisodeScore::success_share).collect();
         let prior_mass_per_rack =
             if !episodes.is_empty() && episodes.iter().all(|e| e.prior_mass.is_some()) {
@@ -316,6 +333,8 @@ impl Summary {
             rotation_error_deg_median: median(&rot),
             translation_error_m_mean: mean(&trans),
             translation_error_m_median: median(&trans),
+            centroid_error_m_mean: (!at_centroid.is_empty()).then(|| mean(&at_centroid)),
+            centroid_error_m_median: (!at_centroid.is_empty()).then(|| median(&at_centroid)),
             coverage: episodes.iter().map(EpisodeScore::coverage).sum::<f64>() / n,
             prior_mass_per_rack,
             sweep: mean_sweep(episodes),
@@ -402,6 +421,7 @@ mod tests {
             closest_target: Some(closest.into()),
             rotation_error_deg: Some(rot),
             translation_error_m: Some(rot / 100.0),
+            centroid_error_m: Some(rot / 1000.0),
             plausibility: None,
         }
     }
@@ -423,15 +443,30 @@ mod tests {
         let targets = [target("rack0/peg0", 0.0), target("rack1/peg0", 1.0)];
         let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 10f64.to_radians());
         let predicted = Isometry3::from_parts(Translation3::new(1.02, 0.0, 0.0), turn);
-        let s = SampleScore::new(&predicted, &targets, Some(true), None);
+        // The mug observed 0.5 m from the world origin along y.
+        let centroid = Point3::new(0.0, 0.5, 0.0);
+        let s = SampleScore::new(&predicted, &targets, Some(&centroid), Some(true), None);
         assert_eq!(s.closest_target.as_deref(), Some("rack1/peg0"));
         assert!((s.rotation_error_deg.unwrap() - 10.0).abs() < 1e-9);
         assert!((s.translation_error_m.unwrap() - 0.02).abs() < 1e-9);
+        // At the centroid: the 2 cm shift plus the 10° turn about the origin, 0.5 m away.
+        let expected = (predicted * centroid - Point3::new(1.0, 0.5, 0.0)).norm();
+        assert!(expected > 0.06, "{expected}");
+        assert!((s.centroid_error_m.unwrap() - expected).abs() < 1e-12);
         assert_eq!(s.landed_rack(), Some("rack1"));
-        let failed = SampleScore::new(&predicted, &targets, Some(false), Some("collision".into()));
+        let failed = SampleScore::new(
+            &predicted,
+            &targets,
+            Some(&centroid),
+            Some(false),
+            Some("collision".into()),
+        );
         assert_eq!(failed.landed_rack(), None);
-        let none = SampleScore::new(&predicted, &[], None, None);
+        let without_centroid = SampleScore::new(&predicted, &targets, None, Some(true), None);
+        assert_eq!(without_centroid.centroid_error_m, None);
+        let none = SampleScore::new(&predicted, &[], Some(&centroid), None, None);
         assert_eq!((none.closest_target, none.rotation_error_deg), (None, None));
+        assert_eq!(none.centroid_error_m, None);
     }
 
     #[test]

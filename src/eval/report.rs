@@ -101,6 +101,7 @@ mod tests {
                 closest_target: Some("rack0/peg0".into()),
                 rotation_error_deg: Some(3.0),
                 translation_error_m: Some(0.01),
+                centroid_error_m: Some(0.004),
                 plausibility: None,
             }],
             prior_mass: Some(vec![0.5, 0.5]),

@@ -334,6 +334,7 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                 }
             })?;
             let rack_names = racks_of(&ep.targets);
+            let centroid = ep.observation.action.centroid_m();
             Ok(predicted
                 .iter()
                 .map(|per_scene| {
@@ -347,6 +348,7 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                                 return SampleScore::new(
                                     t,
                                     &[],
+                                    None,
                                     Some(false),
                                     Some("non_finite".into()),
                                 );
@@ -357,6 +359,7 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                                 ..SampleScore::new(
                                     t,
                                     &ep.targets,
+                                    centroid.as_ref(),
                                     Some(outcome.success),
                                     outcome.failure.map(|f| f.as_str().to_string()),
                                 )

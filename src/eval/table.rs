@@ -6,7 +6,8 @@ use crate::eval::metrics::Summary;
 ///
 /// Columns: model, racks, episodes, K, place success (first sample), best of K, the mean success
 /// over all K samples with its standard error over episodes, the success of the sample the
-/// observation-only ranking puts first (`ranked@1`), mean ε_R (°) and ε_t (m) of the first sample to its closest target, mode coverage over K samples, and the
+/// observation-only ranking puts first (`ranked@1`), mean ε_R (°) and ε_t (m) of the first sample to its closest target, the mean translation error at the observed mug's centroid
+/// (`eps_c m`, free of the world frame: [`crate::geometry::pose_error::displacement_m`]), mode coverage over K samples, and the
 /// prior's mean anchor mass per rack (`-` for TAX-Pose, which has no prior). Where some row has
 /// the latent sweep (`eval --sweep`), three more: the mean success under the learned prior, under
 /// a uniform prior (same decoder and p_A), and the share of episodes where some latent works
@@ -24,6 +25,7 @@ pub fn format_table(rows: &[Summary]) -> String {
         "ranked@1",
         "eps_R deg",
         "eps_t m",
+        "eps_c m",
         "coverage",
         "prior mass per rack",
     ];
@@ -56,6 +58,8 @@ pub fn format_table(rows: &[Summary]) -> String {
                 .map_or_else(|| "-".into(), |v| format!("{v:.2}")),
             format_finite(r.rotation_error_deg_mean, 1),
             format_finite(r.translation_error_m_mean, 3),
+            r.centroid_error_m_mean
+                .map_or_else(|| "-".into(), |v| format_finite(v, 3)),
             format!("{:.2}", r.coverage),
             mass,
         ];
@@ -131,6 +135,8 @@ mod tests {
             rotation_error_deg_median: 5.0,
             translation_error_m_mean: 0.0153,
             translation_error_m_median: 0.01,
+            centroid_error_m_mean: Some(0.0042),
+            centroid_error_m_median: Some(0.004),
             coverage: 0.97,
             prior_mass_per_rack: mass,
             sweep: None,
@@ -158,6 +164,8 @@ mod tests {
         assert_eq!(&lines[3][end - 4..end], "0.86");
         let end = lines[0].find("ranked@1").unwrap() + "ranked@1".len();
         assert_eq!(&lines[2][end - 4..end], "0.62");
+        let end = lines[0].find("eps_c m").unwrap() + "eps_c m".len();
+        assert_eq!(&lines[2][end - 5..end], "0.004");
     }
 
     #[test]

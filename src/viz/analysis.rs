@@ -7,7 +7,7 @@
 
 use super::sweep::SweepAnalysis;
 use crate::episode::Episode;
-use crate::geometry::pose_error::{closest, PoseError};
+use crate::geometry::pose_error::{closest, displacement_m, PoseError};
 use crate::infer::Prediction;
 use crate::ranking::{plausibility, rank, Plausibility, RANKING};
 use nalgebra::Point3;
@@ -36,6 +36,9 @@ pub struct SampleAnalysis {
     /// Index of the nearest target in `Episode::targets` and the pose error to it; `None`
     /// without targets.
     pub closest: Option<(usize, PoseError)>,
+    /// How far apart this sample and its nearest target put the observed mug's centroid,
+    /// metres (see [`displacement_m`]); `None` without targets or action points.
+    pub centroid_error_m: Option<f64>,
     /// The oracle's verdict, where the episode has meshes for it.
     pub verdict: Option<Verdict>,
 }
@@ -65,16 +68,23 @@ impl EpisodeAnalysis {
     /// Analyse `prediction` for `episode`; `verdicts[k]` is sample k's oracle verdict (the slice
     /// may be shorter than K, or empty, where no oracle ran).
     pub fn new(episode: &Episode, prediction: &Prediction, verdicts: &[Option<Verdict>]) -> Self {
+        let centroid = episode.observation.action.centroid_m();
         let samples: Vec<SampleAnalysis> = prediction
             .samples
             .iter()
             .enumerate()
-            .map(|(k, s)| SampleAnalysis {
-                closest: closest(
+            .map(|(k, s)| {
+                let closest = closest(
                     &s.transform,
                     episode.targets.iter().map(|t| &t.transform).zip(0..),
-                ),
-                verdict: verdicts.get(k).cloned().flatten(),
+                );
+                SampleAnalysis {
+                    centroid_error_m: closest.zip(centroid).map(|((i, _), c)| {
+                        displacement_m(&s.transform, &episode.targets[i].transform, &c)
+                    }),
+                    closest,
+                    verdict: verdicts.get(k).cloned().flatten(),
+                }
             })
             .collect();
         let mut samples_per_target = vec![0usize; episode.targets.len()];

@@ -66,6 +66,10 @@ pub const METRIC_ROTATION_ERROR_DEG: &str = "metrics/errors/rotation_deg";
 /// `Scalars` along `sample`: ε_t of sample k to its nearest target, centimetres (so it shares
 /// an axis with ε_R in degrees; the report gives metres).
 pub const METRIC_TRANSLATION_ERROR_CM: &str = "metrics/errors/translation_cm";
+/// `Scalars` along `sample`: how far apart sample k and its nearest target put the observed
+/// mug's centroid, centimetres (ε_t at the mug, free of the world frame; the report gives
+/// metres as `centroid_error_m`).
+pub const METRIC_CENTROID_ERROR_CM: &str = "metrics/errors/centroid_cm";
 /// `Scalars` along `sample`: 1 for a successful placement, 0 for a failed one (oracle).
 pub const METRIC_SUCCESS: &str = "metrics/success";
 /// `TextDocument` (markdown): the episode summary, one line per sample, and the colour scales.
@@ -292,6 +296,10 @@ pub const TABLE: &[(&str, &str)] = &[
     (
         METRIC_TRANSLATION_ERROR_CM,
         "ε_t per sample (along `sample`), centimetres",
+    ),
+    (
+        METRIC_CENTROID_ERROR_CM,
+        "translation error at the observed mug's centroid per sample (along `sample`), centimetres",
     ),
     (
         METRIC_SUCCESS,

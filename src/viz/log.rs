@@ -619,6 +619,12 @@ fn log_sample(
             &rerun::Scalars::single(e.translation_m * 100.0),
         )?;
     }
+    if let Some(d) = sa.centroid_error_m {
+        rec.log(
+            paths::METRIC_CENTROID_ERROR_CM,
+            &rerun::Scalars::single(d * 100.0),
+        )?;
+    }
     if let Some(v) = &sa.verdict {
         rec.log(
             paths::METRIC_SUCCESS,
@@ -638,6 +644,9 @@ fn outcome_values(episode: &Episode, sa: &SampleAnalysis) -> rerun::DynamicArche
             )
             .with_component_from_data("rotation_error_deg", scalar_f32(e.rotation_deg))
             .with_component_from_data("translation_error_m", scalar_f32(e.translation_m));
+    }
+    if let Some(d) = sa.centroid_error_m {
+        a = a.with_component_from_data("centroid_error_m", scalar_f32(d));
     }
     if let Some(v) = &sa.verdict {
         a = a

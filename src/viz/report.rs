@@ -263,6 +263,9 @@ pub struct SampleReport {
     pub rotation_error_deg: Option<f64>,
     /// ε_t to the nearest target, metres.
     pub translation_error_m: Option<f64>,
+    /// How far apart this placement and the nearest target put the observed mug's centroid,
+    /// metres: ε_t at the mug, free of the world frame; `null` without targets.
+    pub centroid_error_m: Option<f64>,
     /// The oracle's verdict; `null` where the episode has no meshes.
     pub success: Option<bool>,
     /// Why it failed (`collision`, `fell`, `missed_peg`, `wrong_orientation`), else `null`.
@@ -369,6 +372,7 @@ impl EpisodeReport {
                 closest_target: a.closest.map(|(i, _)| episode.targets[i].name.clone()),
                 rotation_error_deg: a.closest.map(|(_, e)| e.rotation_deg),
                 translation_error_m: a.closest.map(|(_, e)| e.translation_m),
+                centroid_error_m: a.centroid_error_m,
                 success: a.verdict.as_ref().map(|v| v.success),
                 failure: a.verdict.as_ref().and_then(|v| v.failure.clone()),
                 reason: a.verdict.as_ref().map(|v| v.reason.clone()),

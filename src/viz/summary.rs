@@ -18,9 +18,13 @@ pub fn sample_line(k: usize, episode: &Episode, sa: &SampleAnalysis) -> String {
         Some(v) => v.reason.clone(),
         None => "not judged (no meshes for the oracle)".to_owned(),
     };
+    let at_mug = sa
+        .centroid_error_m
+        .map(|d| format!(" ({:.1} cm at the mug's centroid)", d * 100.0))
+        .unwrap_or_default();
     match sa.closest {
         Some((i, e)) => format!(
-            "sample {k}: {outcome}, {:.1} cm and {:.0}° from {}",
+            "sample {k}: {outcome}, {:.1} cm{at_mug} and {:.0}° from {}",
             e.translation_m * 100.0,
             e.rotation_deg,
             episode.targets[i].name

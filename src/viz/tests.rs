@@ -163,6 +163,9 @@ fn analysis_finds_nearest_targets_and_mass() {
     assert!((a.target_mass.iter().sum::<f64>() - 1.0).abs() < 1e-5);
     assert!(a.target_mass[0] > a.target_mass[1], "{:?}", a.target_mass);
     assert!((a.samples[2].closest.unwrap().1.translation_m - 0.004).abs() < 1e-9);
+    // A pure shift moves the mug's centroid by as much as the origin.
+    let at_mug = a.samples[2].centroid_error_m.unwrap();
+    assert!((at_mug - 0.004).abs() < 1e-9, "{at_mug}");
 }
 
 #[test]
@@ -235,6 +238,12 @@ fn recording_holds_the_contract_entities_and_values() {
         .enumerate()
         .all(|(j, (t, _))| t.1 == Some(j as i64)));
     assert!((errs[2].1[0] - 0.4).abs() < 1e-9, "{errs:?}");
+    let at_mug = rb.f64s(paths::METRIC_CENTROID_ERROR_CM, "Scalars:scalars");
+    assert_eq!(at_mug.len(), k);
+    for (j, (_, v)) in at_mug.iter().enumerate() {
+        let want = a.samples[j].centroid_error_m.unwrap() * 100.0;
+        assert!((v[0] - want).abs() < 1e-4, "sample {j}: {v:?} vs {want}");
+    }
     assert!(!rb.timelines().contains("log_time"), "{:?}", rb.timelines());
 }
 
