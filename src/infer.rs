@@ -1,15 +1,17 @@
 //! Inference: one observation and K in, a [`Prediction`] out.
 //!
-//! The prior p(z|X) runs once; the K latent draws are decoded as one batch. Deterministic for a
+//! The prior p(z|X) runs once; the distinct ones of the K latent draws are decoded as one batch
+//! (equal draws decode to equal poses, so each is decoded once). Deterministic for a
 //! seed. All points and transforms are in the **world frame** of the observation, metres.
 //!
 //! (Contract shared by `viz`, `eval` and `train`; the model issue implements [`Predictor`].)
 
 use crate::episode::{Cloud, Observation};
+use crate::geometry::distinct::distinct;
 use crate::geometry::farthest_point::{farthest_point_indices, farthest_point_indices_spaced};
 use crate::geometry::push_out::{push_out_all, PushOut};
 use crate::model::config::LatentPick;
-use crate::model::gumbel::{gumbel_hard, gumbel_noise, one_hot};
+use crate::model::gumbel::{gumbel_hard, gumbel_noise, one_hot, GumbelDraw};
 use crate::model::layers::{float_tensor, to_host};
 use crate::model::training::{init_network, load_config, load_network, sibling};
 use crate::model::{ModelConfig, ModelError, TaxPoseD};
@@ -381,8 +383,6 @@ impl Predictor {
 
         let t2 = Instant::now();
         let batch = if prior.is_some() { samples_k } else { 1 };
-        let action = prep.action.clone().repeat_dim(0, batch);
-        let anchor = prep.anchor.clone().repeat_dim(0, batch);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let action_mode = self.config.action_latent == Some(LatentPick::Mode);
         let action_argmax = arg_max(&prior_action);
@@ -400,6 +400,27 @@ impl Predictor {
             );
             (za, zb)
         });
+        // Equal draws decode to equal poses: decode each distinct (p_A, p_B) once, in order of
+        // first appearance; `row_of[k]` is the decoded row of sample k.
+        let (row_of, firsts) = match &draws {
+            Some((za, zb)) => distinct(
+                &za.index
+                    .iter()
+                    .zip(&zb.index)
+                    .collect::<Vec<(&usize, &usize)>>(),
+            ),
+            None => (vec![0; samples_k], Vec::new()),
+        };
+        let draws = draws.map(|(za, zb)| {
+            let pick = |d: &GumbelDraw| firsts.iter().map(|&r| d.index[r]).collect::<Vec<_>>();
+            (
+                one_hot(pick(&za), n, &self.device),
+                one_hot(pick(&zb), m, &self.device),
+            )
+        });
+        let batch = if draws.is_some() { firsts.len() } else { 1 };
+        let action = prep.action.clone().repeat_dim(0, batch);
+        let anchor = prep.anchor.clone().repeat_dim(0, batch);
         // With p_A at the mode every row's action input is the same: embed it once.
         let shared_action = action_mode && action_argmax.is_some();
         let decoded = self.model.decode_rows(
@@ -424,8 +445,7 @@ impl Predictor {
         let procrustes = world_transforms(&rot, &tr, batch, &prep.offset_m);
         let pushes = self.push(observation, &procrustes);
         let mut samples = Vec::with_capacity(samples_k);
-        for k in 0..samples_k {
-            let r = k.min(batch - 1);
+        for &r in &row_of {
             let push = pushes.as_ref().map(|p| p[r]);
             let transform = push.as_ref().map_or(procrustes[r], |p| p.after);
             let world = |v: &[f32], i: usize| {

@@ -179,6 +179,43 @@ fn action_latent_mode_fixes_p_a_at_the_argmax_and_keeps_the_p_b_draws() {
 }
 
 #[test]
+fn equal_draws_are_decoded_once_and_give_what_decoding_each_alone_gives() {
+    let obs = model_support::observation(4, 50, 60);
+    let config = ModelConfig {
+        action_latent: Some(taxposed::model::config::LatentPick::Mode),
+        ..ModelConfig::tiny()
+    };
+    let p = Predictor::from_config(&config, 2);
+    // 40 draws of p_B over 60 anchor points: some repeat.
+    let pred = p.predict(&obs, 40, 3).unwrap();
+    let pairs: Vec<(usize, usize)> = pred
+        .samples
+        .iter()
+        .map(|s| (s.action_index.unwrap(), s.anchor_index.unwrap()))
+        .collect();
+    let mut distinct = pairs.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    assert!(distinct.len() < pairs.len(), "no draw repeats: {pairs:?}");
+    for (k, s) in pred.samples.iter().enumerate() {
+        let first = pairs.iter().position(|q| *q == pairs[k]).unwrap();
+        let f = &pred.samples[first];
+        assert_eq!(
+            s.transform, f.transform,
+            "sample {k} vs its first equal {first}"
+        );
+        assert_eq!(s.flow_action_m, f.flow_action_m);
+        assert_eq!(s.weights_anchor, f.weights_anchor);
+        let alone = p.decode_latents(&obs, &[pairs[k]], 1).unwrap()[0];
+        let d = alone.inverse() * s.transform;
+        assert!(
+            d.translation.vector.norm() < 1e-5 && d.rotation.angle() < 1e-4,
+            "sample {k}: {d:?}"
+        );
+    }
+}
+
+#[test]
 fn bad_observations_are_errors_not_panics() {
     let p = Predictor::from_config(&ModelConfig::tiny(), 0);
     let mut obs = model_support::observation(5, 40, 40);

@@ -18,11 +18,12 @@ use crate::eval::metrics::{
     SweepScore,
 };
 use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
+use crate::geometry::distinct::distinct_poses;
 use crate::infer::Predictor;
 use crate::model::config::LatentPick;
 use crate::model::{ModelConfig, ModelError, Variant};
 use crate::ranking::{plausibility, Plausibility};
-use crate::sim::{episode_with_pose, MugPose, Oracle, SimError, Split};
+use crate::sim::{episode_with_pose, MugPose, Oracle, Outcome, SimError, Split};
 use crate::viz::sweep::{decode_sweep, SweepMode};
 
 /// Errors of an evaluation.
@@ -339,12 +340,25 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                 .iter()
                 .map(|per_scene| {
                     let p = &per_scene[i];
+                    // Equal placements (equal latent draws) get equal verdicts: check each once.
+                    let (row_of, firsts) = distinct_poses(&p.transforms);
+                    let outcomes: Vec<Option<Outcome>> = firsts
+                        .iter()
+                        .map(|&k| {
+                            let t = &p.transforms[k];
+                            t.to_homogeneous()
+                                .iter()
+                                .all(|v| v.is_finite())
+                                .then(|| oracle.check(t))
+                        })
+                        .collect();
                     let samples = p
                         .transforms
                         .iter()
                         .zip(&p.plausibility)
-                        .map(|(t, plaus)| {
-                            if !t.to_homogeneous().iter().all(|v| v.is_finite()) {
+                        .zip(&row_of)
+                        .map(|((t, plaus), &row)| {
+                            let Some(outcome) = outcomes[row].clone() else {
                                 return SampleScore::new(
                                     t,
                                     &[],
@@ -352,8 +366,7 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                                     Some(false),
                                     Some("non_finite".into()),
                                 );
-                            }
-                            let outcome = oracle.check(t);
+                            };
                             SampleScore {
                                 plausibility: Some(*plaus),
                                 ..SampleScore::new(

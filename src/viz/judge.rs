@@ -4,6 +4,7 @@
 
 use super::analysis::Verdict;
 use crate::episode::Episode;
+use crate::geometry::distinct::distinct_poses;
 use crate::infer::Sample;
 use crate::sim::oracle::{Oracle, Outcome};
 use crate::sim::SimError;
@@ -34,9 +35,18 @@ pub fn verdict(o: &Outcome) -> Verdict {
     }
 }
 
-/// The oracle's verdict on each `placed_from_observed` (world frame), in order. A check that
-/// panicked leaves its placements unjudged (`None`) rather than shifting the others.
+/// The oracle's verdict on each `placed_from_observed` (world frame), in order; equal
+/// placements (bit for bit) are judged once. A check that panicked leaves its placements
+/// unjudged (`None`) rather than shifting the others.
 pub fn judge_all(oracle: &Oracle, placements: &[Isometry3<f64>]) -> Vec<Option<Verdict>> {
+    let (row_of, firsts) = distinct_poses(placements);
+    let distinct: Vec<Isometry3<f64>> = firsts.iter().map(|&k| placements[k]).collect();
+    let verdicts = judge_distinct(oracle, &distinct);
+    row_of.iter().map(|&r| verdicts[r].clone()).collect()
+}
+
+/// [`judge_all`] without the deduplication: every placement is checked.
+fn judge_distinct(oracle: &Oracle, placements: &[Isometry3<f64>]) -> Vec<Option<Verdict>> {
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1)
