@@ -2,7 +2,8 @@
 //! `recordings/2racks.mcap`, the shipped weights' K = 16 network poses (push off), then
 //! `push_out_all` with the yardstick's push (6 mm, 20 iterations, also the probe) and the
 //! shipped one (`PushOutConfig::wide`: 14 mm, 60 iterations). Median of `--repeats N`
-//! (default 20) wall times, on however many cores are free.
+//! (default 20) wall times, on however many cores are free. Equal poses (equal latent draws)
+//! are pushed once since session 13; the line says how many of the K are distinct.
 //!
 //! `cargo bench --bench push [-- --repeats N]`. Not a test: it reports, it does not fail.
 
@@ -12,6 +13,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use taxposed::episode::{read_episode, ReadOptions};
+use taxposed::geometry::distinct::distinct_poses;
 use taxposed::geometry::push_out::push_out_all;
 use taxposed::infer::Predictor;
 use taxposed::model::config::PushOutConfig;
@@ -34,8 +36,9 @@ fn main() {
     let poses: Vec<_> = prediction.samples.iter().map(|s| s.transform).collect();
     let obs = &episode.observation;
     println!(
-        "push of K = {} poses, {} action and {} anchor points, median of {repeats}:",
+        "push of K = {} poses ({} distinct), {} action and {} anchor points, median of {repeats}:",
         poses.len(),
+        distinct_poses(&poses).1.len(),
         obs.action.len(),
         obs.anchor.len()
     );

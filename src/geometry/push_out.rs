@@ -16,6 +16,7 @@
 //! yardstick's rule, nearest neighbours and the best of 20 iterates, is not continuous: a
 //! rounding-level change of the input flipped its choice by millimetres.)
 
+use super::distinct::distinct_poses;
 use crate::model::config::PushOutConfig;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use std::collections::HashMap;
@@ -349,11 +350,27 @@ pub fn push_out(
     push_out_in(&grid, action_m, placed_from_observed, config)
 }
 
-/// [`push_out`] for each of `placements_from_observed`, with one grid for all of them, the
-/// placements split over the available cores. The result is the same as calling [`push_out`]
-/// on each in turn, bit for bit (each placement is computed alone, in the same order of
-/// operations).
+/// [`push_out`] for each of `placements_from_observed`, with one grid for all of them, each
+/// distinct placement pushed once, split over the available cores. The result is the same as
+/// calling [`push_out`] on each in turn, bit for bit (each placement is computed alone, in the
+/// same order of operations).
 pub fn push_out_all(
+    action_m: &[Point3<f32>],
+    anchor_m: &[Point3<f32>],
+    placements_from_observed: &[Isometry3<f64>],
+    config: &PushOutConfig,
+) -> Vec<PushOut> {
+    let (row_of, firsts) = distinct_poses(placements_from_observed);
+    let distinct: Vec<Isometry3<f64>> = firsts
+        .iter()
+        .map(|&k| placements_from_observed[k])
+        .collect();
+    let pushed = push_out_distinct(action_m, anchor_m, &distinct, config);
+    row_of.iter().map(|&r| pushed[r]).collect()
+}
+
+/// [`push_out_all`] without the deduplication.
+fn push_out_distinct(
     action_m: &[Point3<f32>],
     anchor_m: &[Point3<f32>],
     placements_from_observed: &[Isometry3<f64>],
@@ -647,7 +664,7 @@ mod tests {
         let anchor = plane(0.0, 0.003, 10);
         let action = plane(0.002, 0.003, 3);
         let cfg = PushOutConfig::default();
-        let poses: Vec<Isometry3<f64>> = (0..7)
+        let mut poses: Vec<Isometry3<f64>> = (0..7)
             .map(|i| {
                 Isometry3::new(
                     Vector3::new(0.001 * i as f64, 0.0, -0.004 + 0.001 * i as f64),
@@ -655,6 +672,8 @@ mod tests {
                 )
             })
             .collect();
+        // Repeated placements (equal latent draws) are pushed once, with the same result.
+        poses.extend([poses[2], poses[0], poses[2]]);
         let all = push_out_all(&action, &anchor, &poses, &cfg);
         let each: Vec<PushOut> = poses
             .iter()
