@@ -156,3 +156,25 @@ fn bad_meshes_are_errors() {
     let err = Oracle::new(&broken, &anchor).expect_err("bad index");
     assert!(err.to_string().contains("indexes past"), "{err}");
 }
+
+#[test]
+fn judging_repeated_placements_once_gives_each_placement_its_own_verdict() {
+    use taxposed::viz::judge::{judge_all, verdict};
+    let (scene, action, anchor, observed) = setup(8, 2);
+    let oracle = Oracle::new(&action, &anchor).expect("oracle");
+    let hang = scene.hangs()[0].world_from_mug * observed.inverse();
+    let turned = scene.hangs()[0].world_from_mug
+        * Isometry3::rotation(Vector3::x() * 0.6)
+        * observed.inverse();
+    let centre = scene.centre_m();
+    let far = Isometry3::translation(centre.x + 1.5, centre.y, 0.3) * observed.inverse();
+    let placements = [hang, turned, hang, far, turned, hang];
+    let judged = judge_all(&oracle, &placements);
+    let each: Vec<_> = placements
+        .iter()
+        .map(|t| Some(verdict(&oracle.check(t))))
+        .collect();
+    assert_eq!(judged, each);
+    assert!(each[0].as_ref().is_some_and(|v| v.success));
+    assert!(each[3].as_ref().is_some_and(|v| !v.success));
+}
