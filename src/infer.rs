@@ -11,7 +11,7 @@ use crate::geometry::distinct::distinct;
 use crate::geometry::farthest_point::{farthest_point_indices, farthest_point_indices_spaced};
 use crate::geometry::push_out::{push_out_all, PushOut};
 use crate::model::config::LatentPick;
-use crate::model::gumbel::{gumbel_hard, gumbel_noise, one_hot, GumbelDraw};
+use crate::model::gumbel::{gumbel_argmax, gumbel_noise, one_hot};
 use crate::model::layers::{float_tensor, to_host};
 use crate::model::training::{init_network, load_config, load_network, sibling};
 use crate::model::{ModelConfig, ModelError, TaxPoseD};
@@ -382,41 +382,37 @@ impl Predictor {
         let prior_ms = ms(t1);
 
         let t2 = Instant::now();
-        let batch = if prior.is_some() { samples_k } else { 1 };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let action_mode = self.config.action_latent == Some(LatentPick::Mode);
         let action_argmax = arg_max(&prior_action);
-        let draws = prior.map(|(la, lb)| {
+        // The K hard Gumbel draws of (p_A, p_B), as indices: `gumbel_hard`'s picks, without
+        // its gradient tensors.
+        let picks: Option<Vec<(usize, usize)>> = prior.map(|(la, lb)| {
+            let (la, lb) = (to_host(la), to_host(lb));
             // The noise is drawn either way, so p_B's draws do not depend on how p_A is picked.
-            let noise_a = gumbel_noise(&mut rng, batch * n);
-            let za = match action_argmax.filter(|_| action_mode) {
-                Some(i) => one_hot(vec![i; batch], n, &self.device),
-                None => gumbel_hard(la.repeat_dim(0, batch), noise_a, self.config.gumbel_tau),
-            };
-            let zb = gumbel_hard(
-                lb.repeat_dim(0, batch),
-                gumbel_noise(&mut rng, batch * m),
-                self.config.gumbel_tau,
-            );
-            (za, zb)
+            let noise_a = gumbel_noise(&mut rng, samples_k * n);
+            let noise_b = gumbel_noise(&mut rng, samples_k * m);
+            noise_a
+                .chunks(n)
+                .zip(noise_b.chunks(m))
+                .map(|(ga, gb)| {
+                    let i = match action_argmax.filter(|_| action_mode) {
+                        Some(i) => i,
+                        None => gumbel_argmax(&la, ga),
+                    };
+                    (i, gumbel_argmax(&lb, gb))
+                })
+                .collect()
         });
         // Equal draws decode to equal poses: decode each distinct (p_A, p_B) once, in order of
         // first appearance; `row_of[k]` is the decoded row of sample k.
-        let (row_of, firsts) = match &draws {
-            Some((za, zb)) => distinct(
-                &za.index
-                    .iter()
-                    .zip(&zb.index)
-                    .collect::<Vec<(&usize, &usize)>>(),
-            ),
+        let (row_of, firsts) = match &picks {
+            Some(p) => distinct(p),
             None => (vec![0; samples_k], Vec::new()),
         };
-        let draws = draws.map(|(za, zb)| {
-            let pick = |d: &GumbelDraw| firsts.iter().map(|&r| d.index[r]).collect::<Vec<_>>();
-            (
-                one_hot(pick(&za), n, &self.device),
-                one_hot(pick(&zb), m, &self.device),
-            )
+        let draws = picks.map(|p| {
+            let (ia, ib): (Vec<usize>, Vec<usize>) = firsts.iter().map(|&k| p[k]).unzip();
+            (one_hot(ia, n, &self.device), one_hot(ib, m, &self.device))
         });
         let batch = if draws.is_some() { firsts.len() } else { 1 };
         let action = prep.action.clone().repeat_dim(0, batch);

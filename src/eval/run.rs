@@ -18,7 +18,7 @@ use crate::eval::metrics::{
     SweepScore,
 };
 use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
-use crate::geometry::distinct::distinct_poses;
+use crate::geometry::distinct::on_distinct_poses;
 use crate::infer::Predictor;
 use crate::model::config::LatentPick;
 use crate::model::{ModelConfig, ModelError, Variant};
@@ -341,24 +341,25 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                 .map(|per_scene| {
                     let p = &per_scene[i];
                     // Equal placements (equal latent draws) get equal verdicts: check each once.
-                    let (row_of, firsts) = distinct_poses(&p.transforms);
-                    let outcomes: Vec<Option<Outcome>> = firsts
-                        .iter()
-                        .map(|&k| {
-                            let t = &p.transforms[k];
-                            t.to_homogeneous()
+                    let outcomes: Vec<Option<Outcome>> =
+                        on_distinct_poses(&p.transforms, |distinct| {
+                            distinct
                                 .iter()
-                                .all(|v| v.is_finite())
-                                .then(|| oracle.check(t))
-                        })
-                        .collect();
+                                .map(|t| {
+                                    t.to_homogeneous()
+                                        .iter()
+                                        .all(|v| v.is_finite())
+                                        .then(|| oracle.check(t))
+                                })
+                                .collect()
+                        });
                     let samples = p
                         .transforms
                         .iter()
                         .zip(&p.plausibility)
-                        .zip(&row_of)
-                        .map(|((t, plaus), &row)| {
-                            let Some(outcome) = outcomes[row].clone() else {
+                        .zip(outcomes)
+                        .map(|((t, plaus), outcome)| {
+                            let Some(outcome) = outcome else {
                                 return SampleScore::new(
                                     t,
                                     &[],

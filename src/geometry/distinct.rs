@@ -35,6 +35,19 @@ pub fn distinct_poses(poses: &[Isometry3<f64>]) -> (Vec<usize>, Vec<usize>) {
     distinct(&poses.iter().map(bits).collect::<Vec<_>>())
 }
 
+/// `compute` run on the distinct poses of `poses` only (as [`distinct_poses`], first appearance
+/// first; it must return one value per pose it is given), each pose getting its distinct pose's
+/// value, in order.
+pub fn on_distinct_poses<T: Clone>(
+    poses: &[Isometry3<f64>],
+    compute: impl FnOnce(&[Isometry3<f64>]) -> Vec<T>,
+) -> Vec<T> {
+    let (row_of, firsts) = distinct_poses(poses);
+    let distinct: Vec<Isometry3<f64>> = firsts.iter().map(|&k| poses[k]).collect();
+    let values = compute(&distinct);
+    row_of.iter().map(|&r| values[r].clone()).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -52,5 +65,12 @@ mod tests {
             distinct(&[(3, 1), (3, 2), (3, 1)]),
             (vec![0, 1, 0], vec![0, 1])
         );
+        let mut seen = 0;
+        let values = on_distinct_poses(&[a, b, a, near_a, b], |d| {
+            seen = d.len();
+            d.iter().map(|t| t.translation.vector.z).collect()
+        });
+        assert_eq!(seen, 3);
+        assert_eq!(values, vec![0.3, 0.0, 0.3, 0.3 + 1e-15, 0.0]);
     }
 }

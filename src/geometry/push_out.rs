@@ -16,7 +16,7 @@
 //! yardstick's rule, nearest neighbours and the best of 20 iterates, is not continuous: a
 //! rounding-level change of the input flipped its choice by millimetres.)
 
-use super::distinct::distinct_poses;
+use super::distinct::on_distinct_poses;
 use crate::model::config::PushOutConfig;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use std::collections::HashMap;
@@ -360,13 +360,9 @@ pub fn push_out_all(
     placements_from_observed: &[Isometry3<f64>],
     config: &PushOutConfig,
 ) -> Vec<PushOut> {
-    let (row_of, firsts) = distinct_poses(placements_from_observed);
-    let distinct: Vec<Isometry3<f64>> = firsts
-        .iter()
-        .map(|&k| placements_from_observed[k])
-        .collect();
-    let pushed = push_out_distinct(action_m, anchor_m, &distinct, config);
-    row_of.iter().map(|&r| pushed[r]).collect()
+    on_distinct_poses(placements_from_observed, |distinct| {
+        push_out_distinct(action_m, anchor_m, distinct, config)
+    })
 }
 
 /// [`push_out_all`] without the deduplication.

@@ -37,15 +37,7 @@ pub fn gumbel_hard(logits: Tensor<2>, noise: Vec<f32>, tau: f64) -> GumbelDraw {
     let mut index = Vec::with_capacity(b);
     let mut hard = vec![0.0f32; b * n];
     for r in 0..b {
-        let mut best = 0;
-        let mut val = f32::NEG_INFINITY;
-        for j in 0..n {
-            let v = host[r * n + j] + noise[r * n + j];
-            if v > val {
-                val = v;
-                best = j;
-            }
-        }
+        let best = gumbel_argmax(&host[r * n..(r + 1) * n], &noise[r * n..(r + 1) * n]);
         index.push(best);
         hard[r * n + best] = 1.0;
     }
@@ -54,6 +46,21 @@ pub fn gumbel_hard(logits: Tensor<2>, noise: Vec<f32>, tau: f64) -> GumbelDraw {
     // hard + (soft − soft): the value is exactly the one-hot, the gradient that of `soft`.
     let selection = float_tensor(hard, [b, n], &dev) + (soft.clone() - soft.detach());
     GumbelDraw { selection, index }
+}
+
+/// The index a hard Gumbel draw selects: the argmax of `logits + noise` (`[N]` each), the first
+/// of equal values. What [`gumbel_hard`] picks per row, without the tensors for its gradient.
+pub fn gumbel_argmax(logits: &[f32], noise: &[f32]) -> usize {
+    let mut best = 0;
+    let mut val = f32::NEG_INFINITY;
+    for (j, (l, g)) in logits.iter().zip(noise).enumerate() {
+        let v = l + g;
+        if v > val {
+            val = v;
+            best = j;
+        }
+    }
+    best
 }
 
 /// A fixed draw: row r selects `index[r]` of `n` points, `[B, n]` exactly one-hot and without

@@ -4,7 +4,7 @@
 
 use super::analysis::Verdict;
 use crate::episode::Episode;
-use crate::geometry::distinct::distinct_poses;
+use crate::geometry::distinct::on_distinct_poses;
 use crate::infer::Sample;
 use crate::sim::oracle::{Oracle, Outcome};
 use crate::sim::SimError;
@@ -39,10 +39,7 @@ pub fn verdict(o: &Outcome) -> Verdict {
 /// placements (bit for bit) are judged once. A check that panicked leaves its placements
 /// unjudged (`None`) rather than shifting the others.
 pub fn judge_all(oracle: &Oracle, placements: &[Isometry3<f64>]) -> Vec<Option<Verdict>> {
-    let (row_of, firsts) = distinct_poses(placements);
-    let distinct: Vec<Isometry3<f64>> = firsts.iter().map(|&k| placements[k]).collect();
-    let verdicts = judge_distinct(oracle, &distinct);
-    row_of.iter().map(|&r| verdicts[r].clone()).collect()
+    on_distinct_poses(placements, |distinct| judge_distinct(oracle, distinct))
 }
 
 /// [`judge_all`] without the deduplication: every placement is checked.
