@@ -184,6 +184,7 @@ fn main() {
             augment: true,
             mug_pose: Default::default(),
             max_tilt_rad: None,
+            crop: None,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut times = Vec::new();

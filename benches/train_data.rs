@@ -29,6 +29,7 @@ fn main() {
         augment: true,
         mug_pose: Default::default(),
         max_tilt_rad: None,
+        crop: None,
     };
 
     let make = move |_step: u64, rng: &mut taxposed::train::pipeline::StepRng| {

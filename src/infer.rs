@@ -15,6 +15,7 @@ use crate::model::gumbel::{gumbel_argmax, gumbel_noise, one_hot};
 use crate::model::layers::{float_tensor, to_host};
 use crate::model::training::{init_network, load_config, load_network, sibling};
 use crate::model::{ModelConfig, ModelError, TaxPoseD};
+use crate::refine::{Refined, Refiner};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
@@ -22,6 +23,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// What the model believes for one observation.
@@ -88,6 +90,10 @@ pub struct Sample {
     /// The collision-aware push (`push_out` in the configuration): the pose before and after,
     /// and how far it moved. None when the configuration has it off.
     pub push: Option<PushOut>,
+    /// The local refinement stage (`refiner` in the configuration): the placement before and
+    /// after it; `transform` is then `refine.after`. None without a refiner, or where the
+    /// crop around the placement was too small to refine.
+    pub refine: Option<Refined>,
 }
 
 /// Milliseconds per inference stage.
@@ -97,7 +103,8 @@ pub struct StageTiming {
     pub prepare_ms: f64,
     /// p(z|X) forward pass.
     pub prior_ms: f64,
-    /// Gumbel draws + decoder forward for all K + Procrustes + the collision-aware push.
+    /// Gumbel draws + decoder forward for all K + Procrustes + the collision-aware push (+ the
+    /// refinement stage, where there is a refiner).
     pub decode_ms: f64,
 }
 
@@ -136,6 +143,8 @@ pub struct Predictor {
     config: ModelConfig,
     device: Device,
     weights_sha256: Option<String>,
+    /// The local refinement stage, where the configuration names a refiner.
+    refiner: Option<Arc<Refiner>>,
 }
 
 /// One observation downsampled and centred.
@@ -212,12 +221,30 @@ impl Predictor {
         let device = inference_device();
         let model = load_network(&config, weights, &device)?;
         let bpk = sibling(weights, "bpk");
-        let bytes = std::fs::read(&bpk).map_err(|source| ModelError::Io { path: bpk, source })?;
+        let bytes = std::fs::read(&bpk).map_err(|source| ModelError::Io {
+            path: bpk.clone(),
+            source,
+        })?;
+        let refiner = match &config.refiner {
+            Some(rel) => {
+                let path = bpk.parent().unwrap_or(Path::new(".")).join(rel);
+                let refiner = Refiner::load(&path).map_err(|e| {
+                    ModelError::BadInput(format!(
+                        "{}: its refiner {}: {e}",
+                        sibling(weights, "json").display(),
+                        path.display()
+                    ))
+                })?;
+                Some(refiner)
+            }
+            None => None,
+        };
         Ok(Self {
             model: model.valid(),
             config,
             device,
             weights_sha256: Some(hex(&Sha256::digest(&bytes))),
+            refiner,
         })
     }
 
@@ -237,6 +264,7 @@ impl Predictor {
             config: config.clone(),
             device,
             weights_sha256: None,
+            refiner: None,
         }
     }
 
@@ -248,7 +276,28 @@ impl Predictor {
             config,
             device,
             weights_sha256: None,
+            refiner: None,
         }
+    }
+
+    /// The same predictor with `refiner` as its refinement stage (`None`: without one). The
+    /// configuration's `refiner` names the file [`Predictor::load`] reads; this sets the
+    /// network itself.
+    pub fn with_refiner(mut self, refiner: Option<Arc<Refiner>>) -> Self {
+        self.refiner = refiner;
+        self
+    }
+
+    /// The same predictor reporting `sha256` as its weights' digest (for a network moved
+    /// between predictors).
+    pub fn with_weights_sha256(mut self, sha256: Option<String>) -> Self {
+        self.weights_sha256 = sha256;
+        self
+    }
+
+    /// The refinement stage, where there is one.
+    pub fn refiner(&self) -> Option<&Arc<Refiner>> {
+        self.refiner.as_ref()
     }
 
     /// The shipped weights: `assets/taxposed.bpk` of the source tree if it exists, else
@@ -305,6 +354,18 @@ impl Predictor {
                 cfg,
             )
         })
+    }
+
+    /// The refinement stage on each placement (None without a refiner).
+    fn refine(
+        &self,
+        observation: &Observation,
+        poses: &[Isometry3<f64>],
+    ) -> Result<Option<Vec<Option<Refined>>>, ModelError> {
+        self.refiner
+            .as_ref()
+            .map(|r| r.refine_all(observation, poses))
+            .transpose()
     }
 
     fn prepare(&self, obs: &Observation) -> Result<Prepared, ModelError> {
@@ -440,10 +501,16 @@ impl Predictor {
         };
         let procrustes = world_transforms(&rot, &tr, batch, &prep.offset_m);
         let pushes = self.push(observation, &procrustes);
+        let stage1: Vec<Isometry3<f64>> = match &pushes {
+            Some(p) => p.iter().map(|p| p.after).collect(),
+            None => procrustes.clone(),
+        };
+        let refined = self.refine(observation, &stage1)?;
         let mut samples = Vec::with_capacity(samples_k);
         for &r in &row_of {
             let push = pushes.as_ref().map(|p| p[r]);
-            let transform = push.as_ref().map_or(procrustes[r], |p| p.after);
+            let refine = refined.as_ref().and_then(|v| v[r].clone());
+            let transform = refine.as_ref().map_or(stage1[r], |f| f.after);
             let world = |v: &[f32], i: usize| {
                 Point3::new(
                     (v[i * 3] as f64 + c.x) as f32,
@@ -491,6 +558,7 @@ impl Predictor {
                 weights_anchor: w_b[r * m..(r + 1) * m].to_vec(),
                 transform,
                 push,
+                refine,
             });
         }
         let decode_ms = ms(t2);
@@ -548,8 +616,17 @@ impl Predictor {
             let rot = to_host(decoded.transform.rotation);
             let tr = to_host(decoded.transform.translation);
             let poses = world_transforms(&rot, &tr, b, &prep.offset_m);
-            match self.push(observation, &poses) {
-                Some(pushes) => out.extend(pushes.iter().map(|p| p.after)),
+            let poses = match self.push(observation, &poses) {
+                Some(pushes) => pushes.iter().map(|p| p.after).collect(),
+                None => poses,
+            };
+            match self.refine(observation, &poses)? {
+                Some(refined) => out.extend(
+                    poses
+                        .iter()
+                        .zip(refined)
+                        .map(|(p, r)| r.map_or(*p, |r| r.after)),
+                ),
                 None => out.extend(poses),
             }
         }

@@ -12,6 +12,7 @@ pub mod model;
 pub mod packed_files;
 pub mod panic_guard;
 pub mod ranking;
+pub mod refine;
 pub mod sim;
 pub mod train;
 pub mod viz;

@@ -250,6 +250,7 @@ mod tests {
                     min_distance_after_m: 0.006,
                     iterations: 1,
                 }),
+                refine: None,
             })
             .collect();
         let mut prior_anchor = vec![0.0; anchor.len()];

@@ -274,3 +274,94 @@ fn models_of_one_variant_need_labels_and_get_them_in_their_rows() {
         "{table}"
     );
 }
+
+/// A tiny refiner (`refine_crop`, TAX-Pose) trained for two steps from a JSON configuration.
+fn tiny_refiner(dir: &Path) -> std::path::PathBuf {
+    let first = tiny_weights(&dir.join("first"));
+    let mut config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(first.with_extension("json")).unwrap())
+            .unwrap();
+    config["name"] = "tiny-refine".into();
+    config["variant"] = "TaxPose".into();
+    config["refine_crop"] = serde_json::json!({
+        "radius_m": 0.05, "max_offset_m": 0.04, "max_angle_deg": 20.0, "dense_points": 400
+    });
+    let json = dir.join("tiny-refine.json");
+    std::fs::write(&json, config.to_string()).unwrap();
+    let out = dir.join("refiner");
+    let o = Command::new(bin())
+        .args(["train", "--config"])
+        .arg(&json)
+        .args([
+            "--steps",
+            "2",
+            "--batch",
+            "2",
+            "--snapshot-every",
+            "0",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out.join("taxposed.bpk")
+}
+
+#[test]
+fn a_refiner_adds_its_stage_and_its_ablation_row_and_a_wrong_one_is_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let refiner = tiny_refiner(tmp.path());
+    let report = tmp.path().join("eval.json");
+    let o = Command::new(bin())
+        .args(["eval", "--model"])
+        .arg(&weights)
+        .arg("--refiner")
+        .arg(&refiner)
+        .args([
+            "--without-refinement",
+            "--racks",
+            "1",
+            "--episodes",
+            "1",
+            "--samples",
+            "2",
+            "--threads",
+            "1",
+            "--quiet",
+            "--report",
+        ])
+        .arg(&report)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("(no refinement)"), "{table}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let models = r["models"].as_array().unwrap();
+    assert_eq!(models.len(), 2);
+    assert_eq!(models[0]["refiner_sha256"].as_str().map(str::len), Some(64));
+    assert!(models[1].get("refiner_sha256").is_none());
+
+    // A first-stage network given as the refiner.
+    let bad = tmp.path().join("bad.json");
+    let o = Command::new(bin())
+        .args(["eval", "--episodes", "1", "--model"])
+        .arg(&weights)
+        .arg("--refiner")
+        .arg(&weights)
+        .arg("--report")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("not a refiner") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(!bad.exists());
+}

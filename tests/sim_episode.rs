@@ -86,6 +86,7 @@ fn training_samples_clamp_out_of_range_options() {
         augment: false,
         mug_pose: Default::default(),
         max_tilt_rad: None,
+        crop: None,
     };
     let s = training_sample(&mut rng, &opts);
     assert_eq!(s.observation.action.len(), 1);

@@ -505,3 +505,86 @@ fn the_taxpose_baseline_runs_on_a_demo_episode_and_refuses_a_sweep_in_one_line()
     assert!(!e.contains("panicked"), "{e}");
     assert!(!out.exists(), "no output on failure");
 }
+
+#[test]
+fn a_refiner_logs_its_stage_and_the_report_agrees() {
+    let d = tmp();
+    // A random refiner of the shipped refiner preset: what is logged does not depend on training.
+    let refiner = d.path().join("refiner.bpk");
+    let p = taxposed::infer::Predictor::from_config(
+        &taxposed::model::config::ModelConfig::cpu_refine(),
+        3,
+    );
+    taxposed::model::training::save_weights(p.network(), p.config(), &refiner).unwrap();
+    let out = d.path().join("o.rrd");
+    let report = d.path().join("o.json");
+    let o = viz(&[
+        os(&recording("2racks.mcap")),
+        os("--save"),
+        os(&out),
+        os("--report"),
+        os(&report),
+        os("--samples"),
+        os("2"),
+        os("--refiner"),
+        os(&refiner),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = read_json(&report);
+    assert_eq!(
+        r["model"]["refiner_sha256"].as_str().map(str::len),
+        Some(64)
+    );
+    let rec = Readback::from_file(&out).unwrap();
+    let entities = rec.entities();
+    for (k, s) in r["episodes"][0]["samples"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        let refine = &s["refine"];
+        let crop = refine["crop_points"].as_u64().expect("refined") as usize;
+        assert!(crop > 0);
+        assert!(entities.contains(&paths::sample_before_refine(k)));
+        let logged = rec.positions(&paths::sample_refine_crop(k));
+        assert_eq!(logged.len(), 1);
+        assert_eq!(logged[0].1.len(), crop);
+        // The grey cloud is X_A at the first stage's pose, which the report gives.
+        let before = rec.positions(&paths::sample_before_refine(k));
+        let x0 = rec.positions(paths::OBSERVATION_ACTION)[0].1[0];
+        assert!(close(
+            before[0].1[0],
+            apply(&refine["transform_before"], x0),
+            1e-4
+        ));
+    }
+
+    // --no-refine: no stage, no entities; both flags at once: a clear error.
+    let o = viz(&[
+        os(&recording("2racks.mcap")),
+        os("--save"),
+        os(&out),
+        os("--report"),
+        os(&report),
+        os("--samples"),
+        os("1"),
+        os("--no-refine"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(read_json(&report)["episodes"][0]["samples"][0]
+        .get("refine")
+        .is_none());
+    let rec = Readback::from_file(&out).unwrap();
+    assert!(!rec.entities().contains(&paths::sample_before_refine(0)));
+    let o = viz(&[
+        os(&recording("2racks.mcap")),
+        os("--save"),
+        os(&out),
+        os("--no-refine"),
+        os("--refiner"),
+        os(&refiner),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--no-refine"), "{}", stderr(&o));
+}

@@ -24,6 +24,10 @@ pub struct ModelInfo {
     pub config: String,
     /// `learned_prior`, `uniform_prior` or `tax_pose`.
     pub variant: String,
+    /// SHA-256 of the refinement network's weights, where the row has a refinement stage
+    /// (omitted otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refiner_sha256: Option<String>,
 }
 
 /// The episodes of one (model, racks) cell.
@@ -119,6 +123,7 @@ mod tests {
                 weights_sha256: None,
                 config: "cpu-default".into(),
                 variant: "learned_prior".into(),
+                refiner_sha256: None,
             }],
             rows: vec![row],
             cells: vec![Cell {

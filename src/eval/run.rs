@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use nalgebra::Isometry3;
@@ -23,6 +23,7 @@ use crate::infer::Predictor;
 use crate::model::config::LatentPick;
 use crate::model::{ModelConfig, ModelError, Variant};
 use crate::ranking::{plausibility, Plausibility};
+use crate::refine::Refiner;
 use crate::sim::{episode_with_pose, MugPose, Oracle, Outcome, SimError, Split};
 use crate::viz::sweep::{decode_sweep, SweepMode};
 
@@ -135,8 +136,37 @@ impl EvalModel {
             },
             weights: self.weights.clone(),
             weights_sha256: self.weights_sha256.clone(),
-            predictor: Predictor::from_network(network, config),
+            predictor: Predictor::from_network(network, config)
+                .with_refiner(self.predictor.refiner().cloned()),
         })
+    }
+
+    /// The same model with `refiner` as its refinement stage after the push, for a model with a
+    /// latent (TAX-PoseD); the configuration's `refiner` records `path`. A TAX-Pose is returned
+    /// unchanged.
+    pub fn with_refiner(self, refiner: Arc<Refiner>, path: &std::path::Path) -> Self {
+        if !self.predictor.config().variant.has_latent() {
+            return self;
+        }
+        let mut config = self.predictor.config().clone();
+        config.refiner = Some(path.display().to_string());
+        Self {
+            predictor: Predictor::from_network(self.predictor.network().clone(), config)
+                .with_refiner(Some(refiner))
+                .with_weights_sha256(self.weights_sha256.clone()),
+            ..self
+        }
+    }
+
+    /// For a model with a refinement stage: the same weights without it (its "(no
+    /// refinement)" ablation row); `None` otherwise.
+    pub fn without_refinement(&self) -> Option<Self> {
+        self.predictor.refiner()?;
+        let mut config = self.predictor.config().clone();
+        config.refiner = None;
+        let mut row = self.same_network_with("no refinement", config);
+        row.predictor = row.predictor.with_refiner(None);
+        Some(row)
     }
 
     /// For a learned-prior model that samples p_A: the same weights with p_A at the mode of
@@ -193,7 +223,8 @@ impl EvalModel {
             label: format!("{} ({suffix})", self.label),
             weights: self.weights.clone(),
             weights_sha256: self.weights_sha256.clone(),
-            predictor: Predictor::from_network(self.predictor.network().clone(), config),
+            predictor: Predictor::from_network(self.predictor.network().clone(), config)
+                .with_refiner(self.predictor.refiner().cloned()),
         }
     }
 }
@@ -443,6 +474,10 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
                 weights_sha256: m.weights_sha256.clone(),
                 config: m.predictor.config().name.clone(),
                 variant: m.predictor.config().variant.as_str().into(),
+                refiner_sha256: m
+                    .predictor
+                    .refiner()
+                    .map(|r| r.weights_sha256().unwrap_or_else(|| "random".into())),
             })
             .collect(),
         rows,

@@ -1,6 +1,7 @@
 //! Geometry in f64 on nalgebra: pose errors, and (added by the model and sim work) weighted
 //! Procrustes, farthest-point sampling, occlusion.
 
+pub mod anchor_crop;
 pub mod distinct;
 pub mod farthest_point;
 pub mod pose_error;

@@ -104,6 +104,39 @@ impl Default for PushOutConfig {
     }
 }
 
+/// The local refinement stage's crop: what a refiner network (the `cpu-refine` preset, a
+/// TAX-Pose) sees and how it is trained. At inference the anchor points within `radius_m` of
+/// the placed action cloud ([`crate::geometry::anchor_crop::crop_near`]) are the refiner's
+/// anchor; in training the crop is taken around the demo placement moved by a random
+/// perturbation of up to `max_offset_m` and `max_angle_deg` (about the mug's centroid), from
+/// an anchor cloud of `dense_points` points, so the refiner learns to correct the errors of a
+/// first stage from a denser local view.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefineCrop {
+    /// Anchor points closer than this to some placed action point are kept, metres.
+    pub radius_m: f64,
+    /// Training: largest translation of the perturbation, metres (uniform in the ball).
+    pub max_offset_m: f64,
+    /// Training: largest rotation angle of the perturbation, degrees (uniform in angle).
+    pub max_angle_deg: f64,
+    /// Training: points sampled on the racks before cropping, all racks together (the
+    /// density of a generated episode's observed anchor, 2000 points).
+    pub dense_points: usize,
+}
+
+impl Default for RefineCrop {
+    /// 3 cm around the placed mug; perturbations of up to 4 cm and 20° (the first stage's
+    /// 2-rack errors: a mean of 1.8 cm at the mug's centroid and 6.3°); 2000 rack points.
+    fn default() -> Self {
+        Self {
+            radius_m: 0.03,
+            max_offset_m: 0.04,
+            max_angle_deg: 20.0,
+            dense_points: 2000,
+        }
+    }
+}
+
 /// The `cpu-equi` presets' inference anchor spacing, metres: the median FPS radius of a 2-rack
 /// observed anchor at 192 points, the density the network trains at (`cargo bench --bench
 /// anchor_spacing`: quartiles 0.0198 / 0.0206 / 0.0212 m on 100 scenes; 1 rack 0.0145, 3 racks
@@ -178,6 +211,14 @@ pub struct ModelConfig {
     /// --bench anchor_spacing`). `None`: exactly `points_anchor` (the paper). Training is
     /// unchanged.
     pub anchor_spacing_m: Option<f64>,
+    /// A refiner network ([`RefineCrop`]): trained on local crops around perturbed demo
+    /// placements and applied to a first stage's placements. `None`: a first-stage network.
+    pub refine_crop: Option<RefineCrop>,
+    /// Inference: the weights (`.bpk`, its `.json` beside it) of a refinement network (a
+    /// [`RefineCrop`] configuration) applied to every placement after the push, as a path
+    /// relative to this configuration's directory (e.g. `refiner.bpk`). `None`: no
+    /// refinement. Training is unchanged.
+    pub refiner: Option<String>,
 }
 
 /// How inference picks a latent point from p(z|X).
@@ -236,6 +277,8 @@ impl ModelConfig {
             anchor_flow: None,
             action_latent: None,
             anchor_spacing_m: None,
+            refine_crop: None,
+            refiner: None,
         }
     }
 
@@ -271,6 +314,21 @@ impl ModelConfig {
         }
     }
 
+    /// The local refinement network (`cpu-refine`): the `cpu-equi` TAX-Pose (no latent: the
+    /// crop around a placement holds one peg) with 128 action and 192 anchor points, the
+    /// anchor being the crop of [`RefineCrop::default`] farthest-point sampled to exactly 192
+    /// points, and the same push after it.
+    pub fn cpu_refine() -> Self {
+        Self {
+            name: "cpu-refine".into(),
+            variant: Variant::TaxPose,
+            anchor_spacing_m: None,
+            action_latent: None,
+            refine_crop: Some(RefineCrop::default()),
+            ..Self::cpu_equi()
+        }
+    }
+
     /// The paper's sizes: 1024 points per object, width 512, k 20, ff 1024, 4 heads.
     pub fn paper() -> Self {
         Self {
@@ -298,6 +356,8 @@ impl ModelConfig {
             anchor_flow: None,
             action_latent: None,
             anchor_spacing_m: None,
+            refine_crop: None,
+            refiner: None,
         }
     }
 
@@ -328,6 +388,8 @@ impl ModelConfig {
             anchor_flow: None,
             action_latent: None,
             anchor_spacing_m: None,
+            refine_crop: None,
+            refiner: None,
         }
     }
 
@@ -352,7 +414,7 @@ impl ModelConfig {
 
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
-    /// `anchor_flow`, `action_latent`, `anchor_spacing_m`), which change the loss, the Procrustes
+    /// `anchor_flow`, `action_latent`, `anchor_spacing_m`, `refiner`), which change the loss, the Procrustes
     /// pairs or the inference pre- and post-processing and no tensor's shape or role. Used by
     /// `train --init` to fine-tune with another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
@@ -363,6 +425,7 @@ impl ModelConfig {
         recipe_free.anchor_flow = self.anchor_flow;
         recipe_free.action_latent = self.action_latent;
         recipe_free.anchor_spacing_m = self.anchor_spacing_m;
+        recipe_free.refiner.clone_from(&self.refiner);
         &recipe_free == self
     }
 
@@ -400,7 +463,16 @@ impl ModelConfig {
                 && p.max_step_m <= 0.05
                 && p.iterations <= 1000
         });
-        let checks: [(bool, &str); 11] = [
+        let crop_ok = self.refine_crop.is_none_or(|c| {
+            c.radius_m.is_finite()
+                && c.radius_m > 0.0
+                && c.max_offset_m.is_finite()
+                && c.max_offset_m >= 0.0
+                && c.max_angle_deg.is_finite()
+                && (0.0..=180.0).contains(&c.max_angle_deg)
+                && c.dense_points >= 1
+        });
+        let checks: [(bool, &str); 12] = [
             (self.points_action >= 2, "points_action must be at least 2"),
             (self.points_anchor >= 2, "points_anchor must be at least 2"),
             (self.width > 0, "width must be positive"),
@@ -423,6 +495,10 @@ impl ModelConfig {
             (
                 push_ok,
                 "push_out needs 0 < clearance ≤ 5 cm, 0 < max step ≤ 5 cm, ≤ 1000 iterations",
+            ),
+            (
+                crop_ok,
+                "refine_crop needs a positive radius, a finite offset ≥ 0, an angle in [0°, 180°] and dense_points ≥ 1",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

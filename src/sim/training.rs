@@ -14,6 +14,8 @@ use super::clouds::sample_surface;
 use super::scene::{Scene, MAX_RACKS};
 use super::surface_mesh::SurfaceMesh;
 use crate::episode::{Cloud, Observation, Target};
+use crate::geometry::anchor_crop::crop_near;
+use crate::model::config::RefineCrop;
 
 /// Largest translation of the mug from Y to X, metres.
 pub const MAX_ACTION_OFFSET_M: f64 = 0.5;
@@ -40,6 +42,10 @@ pub struct SampleOptions {
     /// radians, as in [`tilted_action_motion`] (a rotation curriculum). `None`, or π and
     /// above: any rotation, drawn by [`random_action_motion`].
     pub max_tilt_rad: Option<f64>,
+    /// A refiner's sample: the anchor is the crop of a `dense_points` rack cloud around the
+    /// demo placement moved by a random perturbation ([`RefineCrop`]), downsampled to
+    /// `points_anchor`; `None`: the whole anchor (a first-stage sample).
+    pub crop: Option<RefineCrop>,
 }
 
 impl Default for SampleOptions {
@@ -51,6 +57,7 @@ impl Default for SampleOptions {
             augment: true,
             mug_pose: MugPose::Arbitrary,
             max_tilt_rad: None,
+            crop: None,
         }
     }
 }
@@ -267,6 +274,41 @@ fn to_cloud(points: &[Point3<f64>]) -> Cloud {
     Cloud::from_points(points.iter().map(|p| p.cast::<f32>()).collect())
 }
 
+/// A rigid motion about `centre` (world frame, metres): a rotation by a uniform angle in
+/// `[0, max_angle_deg]` about a uniform axis, then a translation uniform in the ball of
+/// radius `max_offset_m`.
+pub fn small_perturbation(
+    rng: &mut impl Rng,
+    centre: &Point3<f64>,
+    max_offset_m: f64,
+    max_angle_deg: f64,
+) -> Isometry3<f64> {
+    let angle = rng.random_range(0.0..=max_angle_deg.max(0.0)).to_radians();
+    let rotation = UnitQuaternion::from_scaled_axis(random_direction(rng) * angle);
+    let length = max_offset_m.max(0.0) * rng.random_range(0.0..=1.0f64).cbrt();
+    let offset = random_direction(rng) * length;
+    Isometry3::from_parts(Translation3::from(centre.coords + offset), rotation)
+        * Isometry3::translation(-centre.x, -centre.y, -centre.z)
+}
+
+/// The anchor points of a refiner's sample (demo frame): those within `crop.radius_m` of the
+/// demo mug moved by a [`small_perturbation`] (where a first stage might have put it); all of
+/// `racks` if none is that near (an occlusion took the peg).
+fn crop_around_perturbed(
+    racks: &[Point3<f64>],
+    mug: &[Point3<f64>],
+    crop: &RefineCrop,
+    rng: &mut impl Rng,
+) -> Vec<Point3<f64>> {
+    let delta = small_perturbation(rng, &centroid(mug), crop.max_offset_m, crop.max_angle_deg);
+    let placed: Vec<Point3<f64>> = mug.iter().map(|p| delta * p).collect();
+    let kept = crop_near(racks, &placed, crop.radius_m);
+    if kept.is_empty() {
+        return racks.to_vec();
+    }
+    kept.into_iter().map(|i| racks[i]).collect()
+}
+
 /// Draws one training sample (see [`TrainingSample`] for the frames). Out-of-range options are
 /// clamped (racks to 1 ..= 8, point counts to at least 1).
 pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSample {
@@ -289,7 +331,11 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
     for (_, m) in scene.rack_meshes() {
         racks_mesh.append(&m);
     }
-    let mut rack_points: Vec<Point3<f64>> = sample_surface(&racks_mesh, OVERSAMPLE * n_anchor, rng)
+    // A refiner's crop is taken from a cloud as dense as a generated episode's.
+    let rack_samples = opts
+        .crop
+        .map_or(OVERSAMPLE * n_anchor, |c| c.dense_points.max(1));
+    let mut rack_points: Vec<Point3<f64>> = sample_surface(&racks_mesh, rack_samples, rng)
         .into_iter()
         .map(|s| s.point_m)
         .collect();
@@ -302,6 +348,9 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
         rack_points = ball_occlusion(&rack_points, radius, n_anchor, rng);
     }
     let mut mug_points = downsample(&mug_points, n_action, fps_probability, rng);
+    if let Some(crop) = opts.crop {
+        rack_points = crop_around_perturbed(&rack_points, &mug_points, &crop, rng);
+    }
     let mut rack_points = downsample(&rack_points, n_anchor, fps_probability, rng);
     if opts.augment {
         add_noise(&mut mug_points, NOISE_SIGMA_M, rng);
@@ -344,6 +393,60 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     #[test]
+    fn a_refiner_sample_sees_only_the_racks_near_the_demo_placement() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let crop = RefineCrop::default();
+        let nearest_mug = |s: &TrainingSample, q: &Point3<f32>| {
+            s.demo
+                .action
+                .points_m
+                .iter()
+                .map(|p| (p - q).norm() as f64)
+                .fold(f64::INFINITY, f64::min)
+        };
+        let (mut worst_crop, mut worst_full) = (0.0f64, 0.0f64);
+        for _ in 0..6 {
+            let opts = SampleOptions {
+                racks: 2,
+                points_action: 128,
+                points_anchor: 192,
+                augment: false,
+                mug_pose: Default::default(),
+                max_tilt_rad: None,
+                crop: Some(crop),
+            };
+            let s = training_sample(&mut rng, &opts);
+            assert_eq!(s.demo.anchor.len(), 192);
+            assert_eq!(s.observation.anchor.len(), 192);
+            // Every cropped rack point is within the radius of the perturbed mug, which is at
+            // most the offset plus the rotation's sweep (a mug is under 0.15 m across) from
+            // the demo mug.
+            let reach = crop.radius_m + crop.max_offset_m + crop.max_angle_deg.to_radians() * 0.15;
+            for q in &s.demo.anchor.points_m {
+                worst_crop = worst_crop.max(nearest_mug(&s, q));
+            }
+            let full = training_sample(&mut rng, &SampleOptions { crop: None, ..opts });
+            for q in &full.demo.anchor.points_m {
+                worst_full = worst_full.max(nearest_mug(&full, q));
+            }
+            assert!(worst_crop < reach, "{worst_crop} m from the mug");
+        }
+        // The whole anchor reaches well past the mug (the racks' bases, the other rack).
+        assert!(worst_full > 0.2, "{worst_full}");
+    }
+
+    #[test]
+    fn a_small_perturbation_stays_within_its_bounds() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let c = Point3::new(0.3, -0.2, 0.5);
+        for _ in 0..200 {
+            let d = small_perturbation(&mut rng, &c, 0.04, 20.0);
+            assert!((d * c - c).norm() <= 0.04 + 1e-12);
+            assert!(d.rotation.angle() <= 20f64.to_radians() + 1e-12);
+        }
+    }
+
+    #[test]
     fn ground_truth_maps_x_onto_the_demo_placement() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for racks in [1, 2, 3] {
@@ -354,6 +457,7 @@ mod tests {
                 augment: true,
                 mug_pose: Default::default(),
                 max_tilt_rad: None,
+                crop: None,
             };
             let s = training_sample(&mut rng, &opts);
             assert_eq!(s.observation.action.len(), 256);
@@ -484,6 +588,7 @@ mod tests {
             augment: true,
             mug_pose: MugPose::Upright,
             max_tilt_rad: None,
+            crop: None,
         };
         let s = training_sample(&mut rng, &opts);
         let t = s.placed_from_observed;

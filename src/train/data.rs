@@ -39,6 +39,12 @@ pub enum DataError {
         /// The file.
         path: PathBuf,
     },
+    /// `--data` with a refiner configuration: episode demos are not cropped.
+    #[error("--data {path}: a refiner configuration (refine_crop) trains on sim scenes only")]
+    RefinerData {
+        /// The directory.
+        path: PathBuf,
+    },
     /// The directory has no episode files.
     #[error("--data {path}: no .mcap or .npz episode files")]
     Empty {
@@ -188,6 +194,7 @@ mod tests {
                 augment: true,
                 mug_pose: Default::default(),
                 max_tilt_rad: None,
+                crop: None,
             },
         );
         let ex = example_from_demo(&s.demo, 32, 48, &mut rng);
@@ -215,6 +222,7 @@ mod tests {
                 augment: true,
                 mug_pose: Default::default(),
                 max_tilt_rad: None,
+                crop: None,
             },
             demos: None,
             episode_share: 0.0,

@@ -476,6 +476,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
     };
 
     let demos = match &state.train.data_dir {
+        Some(dir) if state.config.refine_crop.is_some() => {
+            return Err(crate::train::data::DataError::RefinerData { path: dir.clone() }.into())
+        }
         Some(dir) => Some(Arc::new(Demos::load(dir)?)),
         None => None,
     };
@@ -487,6 +490,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
             augment: true,
             mug_pose: state.train.mug_pose,
             max_tilt_rad: None,
+            crop: state.config.refine_crop,
         },
         demos,
         episode_share: state.train.episode_share,

@@ -164,6 +164,8 @@ pub fn target_color(i: usize) -> Rgb {
 pub const SUCCESS: Rgb = [40, 200, 80];
 /// Placement colour for a failure.
 pub const FAILURE: Rgb = [230, 40, 40];
+/// The refiner's crop of the anchor (orange).
+pub const REFINE_CROP: Rgb = [255, 150, 30];
 /// Placement colour where no oracle judged it.
 pub const UNKNOWN: Rgb = [170, 170, 170];
 /// Latent-sweep outcome colours, in the order of [`SWEEP_OUTCOMES`].

@@ -94,6 +94,9 @@ pub const OUTCOME_ARCHETYPE: &str = "Outcome";
 /// Archetype of the collision-aware push of a sample: `moved_m`, `clearance_before_m`,
 /// `clearance_after_m`, `iterations`.
 pub const PUSH_ARCHETYPE: &str = "Push";
+/// Archetype of the local refinement stage of a sample: `moved_m` (how far it moved the
+/// observed mug's centroid), `turned_deg`, `crop_points`.
+pub const REFINE_ARCHETYPE: &str = "Refine";
 /// Archetype of a sample's observation-only plausibility on the placement entity: `rank` (0 =
 /// first by `taxposed::ranking::RANKING`), `probe_push_m`, `contact_m`, `support_share`,
 /// `fit_residual_m`, `latent_probability`, `agreement`.
@@ -134,6 +137,18 @@ pub fn sample_placement_mesh(k: usize, part: &str) -> String {
 /// collision-aware push (configurations with the push on), with [`PUSH_ARCHETYPE`] components.
 pub fn sample_before_push(k: usize) -> String {
     format!("{SAMPLES}/{k}/before_push")
+}
+
+/// `world/samples/{k}/before_refine`: X_A at the first stage's placement (after its push),
+/// before the refinement stage (models with a refiner), with [`REFINE_ARCHETYPE`] components.
+pub fn sample_before_refine(k: usize) -> String {
+    format!("{SAMPLES}/{k}/before_refine")
+}
+
+/// `world/samples/{k}/refine_crop`: the observed anchor points the refiner saw around the
+/// first stage's placement.
+pub fn sample_refine_crop(k: usize) -> String {
+    format!("{SAMPLES}/{k}/refine_crop")
 }
 
 /// `world/samples/{k}/label`: one point at the placement with the outcome as its label.
@@ -245,6 +260,14 @@ pub const TABLE: &[(&str, &str)] = &[
     (
         "world/samples/{k}/before_push",
         "X_A moved by the Procrustes pose before the collision-aware push (grey); `Push:moved_m`, `Push:clearance_before_m`, `Push:clearance_after_m`, `Push:iterations`",
+    ),
+    (
+        "world/samples/{k}/before_refine",
+        "X_A at the first stage's placement before the refinement stage (grey; models with a refiner); `Refine:moved_m`, `Refine:turned_deg`, `Refine:crop_points`",
+    ),
+    (
+        "world/samples/{k}/refine_crop",
+        "the observed anchor points the refiner saw (orange)",
     ),
     (
         "world/samples/{k}/label",

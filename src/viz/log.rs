@@ -11,6 +11,7 @@ use super::colormap::{self, LinearScale, LogScale, Rgb};
 use super::entity_paths as paths;
 use super::summary;
 use crate::episode::{Episode, Mesh};
+use crate::geometry::pose_error::displacement_m;
 use crate::infer::{Prediction, Sample};
 use crate::ranking::Plausibility;
 use nalgebra::{Isometry3, Point3};
@@ -564,6 +565,48 @@ fn log_sample(
                 ) as &dyn AsComponents,
                 &values,
             ],
+        )?;
+    }
+
+    if let Some(refine) = &s.refine {
+        let before = episode.observation.action.transformed(&refine.before);
+        let centroid = episode
+            .observation
+            .action
+            .centroid_m()
+            .unwrap_or(Point3::origin());
+        let values = rerun::DynamicArchetype::new(paths::REFINE_ARCHETYPE)
+            .with_component_from_data(
+                "moved_m",
+                scalar_f32(displacement_m(&refine.before, &refine.after, &centroid)),
+            )
+            .with_component_from_data(
+                "turned_deg",
+                scalar_f32(
+                    (refine.before.rotation.inverse() * refine.after.rotation)
+                        .angle()
+                        .to_degrees(),
+                ),
+            )
+            .with_component_from_data("crop_points", scalar_u32(refine.crop_m.len()));
+        rec.log(
+            paths::sample_before_refine(k),
+            &[
+                &cloud(
+                    &before.points_m,
+                    colormap::UNKNOWN,
+                    RADIUS_PLACEMENT_M * 0.6,
+                ) as &dyn AsComponents,
+                &values,
+            ],
+        )?;
+        rec.log(
+            paths::sample_refine_crop(k),
+            &cloud(
+                &refine.crop_m,
+                colormap::REFINE_CROP,
+                RADIUS_PLACEMENT_M * 0.8,
+            ),
         )?;
     }
 

@@ -7,6 +7,7 @@
 use super::analysis::EpisodeAnalysis;
 use super::sweep::{SweepAnalysis, SweptSide};
 use crate::episode::Episode;
+use crate::geometry::pose_error::displacement_m;
 use crate::infer::Prediction;
 use crate::ranking::Plausibility;
 use nalgebra::Isometry3;
@@ -43,6 +44,10 @@ pub struct ModelInfo {
     pub weights_sha256: Option<String>,
     /// burn backend, e.g. `flex`.
     pub backend: String,
+    /// SHA-256 of the refinement network's weights, where the model has a refinement stage
+    /// (omitted otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refiner_sha256: Option<String>,
 }
 
 /// An input that could not be used.
@@ -275,6 +280,10 @@ pub struct SampleReport {
     /// The collision-aware push, where the configuration has it on (omitted otherwise).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub push: Option<PushReport>,
+    /// The local refinement stage, where the model has a refiner and refined this sample
+    /// (omitted otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refine: Option<RefineReport>,
     /// What the observation alone says about this sample (metres; see `taxposed::ranking`).
     pub plausibility: Plausibility,
 }
@@ -292,6 +301,20 @@ pub struct PushReport {
     pub clearance_after_m: f64,
     /// Push iterations run.
     pub iterations: usize,
+}
+
+/// What the refinement stage did to one sample.
+#[derive(Clone, Debug, Serialize)]
+pub struct RefineReport {
+    /// The first stage's pose (after its push) before the refinement, 4×4 row-major
+    /// (`transform` is the one after).
+    pub transform_before: [[f64; 4]; 4],
+    /// How far the refinement moved the observed mug's centroid, metres.
+    pub moved_m: f64,
+    /// How far it turned the mug, degrees.
+    pub turned_deg: f64,
+    /// Observed anchor points in the refiner's crop.
+    pub crop_points: usize,
 }
 
 /// Mode coverage.
@@ -356,6 +379,11 @@ impl EpisodeReport {
         timing: Timing,
     ) -> Self {
         let has_targets = !episode.targets.is_empty();
+        let centroid = episode
+            .observation
+            .action
+            .centroid_m()
+            .unwrap_or(nalgebra::Point3::origin());
         let samples = prediction
             .samples
             .iter()
@@ -382,6 +410,14 @@ impl EpisodeReport {
                     clearance_before_m: p.min_distance_before_m,
                     clearance_after_m: p.min_distance_after_m,
                     iterations: p.iterations,
+                }),
+                refine: s.refine.as_ref().map(|r| RefineReport {
+                    transform_before: matrix(&r.before),
+                    moved_m: displacement_m(&r.before, &r.after, &centroid),
+                    turned_deg: (r.before.rotation.inverse() * r.after.rotation)
+                        .angle()
+                        .to_degrees(),
+                    crop_points: r.crop_m.len(),
                 }),
                 plausibility: *plaus,
             })

@@ -81,6 +81,7 @@ pub(crate) fn synthetic(k: usize) -> (Episode, Prediction) {
                 weights_anchor: wb,
                 transform,
                 push: None,
+                refine: None,
             }
         })
         .collect();

@@ -8,6 +8,7 @@ use anyhow::Context as _;
 use taxposed::eval::run::{evaluate, EvalModel, EvalOptions};
 use taxposed::eval::table::format_table;
 use taxposed::infer::Predictor;
+use taxposed::refine::Refiner;
 use taxposed::sim::MugPose;
 
 /// Arguments of `taxposed eval`.
@@ -64,6 +65,15 @@ pub struct EvalArgs {
     /// exactly `points_anchor` anchor points instead (same weights): the "(fixed N_B)" rows.
     #[arg(long)]
     pub with_fixed_anchor_points: bool,
+    /// A refinement network (`.bpk` of a `cpu-refine` configuration, its `.json` beside it)
+    /// applied after the push by every `--model` with a latent, in place of the one its
+    /// configuration names (if any).
+    #[arg(long)]
+    pub refiner: Option<PathBuf>,
+    /// Also evaluate each model that has a refinement stage without it (same weights): the
+    /// "(no refinement)" rows.
+    #[arg(long)]
+    pub without_refinement: bool,
     /// Also run the latent sweep (p_B over every anchor point, p_A at the mode of p(z_A|X)) on
     /// every scene for the learned-prior models, and add its means to the table: success under
     /// the learned prior, under a uniform prior with the same decoder, and whether any latent
@@ -88,10 +98,20 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
             paths.len()
         );
     }
+    let refiner = match &args.refiner {
+        Some(path) => Some((
+            Refiner::load(path).with_context(|| format!("--refiner {}", path.display()))?,
+            path,
+        )),
+        None => None,
+    };
     let mut models = Vec::with_capacity(paths.len());
     for (i, path) in paths.into_iter().enumerate() {
         let mut model =
             EvalModel::load(&path).with_context(|| format!("--model {}", path.display()))?;
+        if let Some((r, p)) = &refiner {
+            model = model.with_refiner(r.clone(), p);
+        }
         if let Some(label) = args.labels.get(i) {
             model = model.labelled(label);
         }
@@ -108,6 +128,11 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
                 .collect()
         } else {
             Vec::new()
+        };
+        let unrefined = if args.without_refinement {
+            model.without_refinement()
+        } else {
+            None
         };
         let action_mode = if args.with_action_mode {
             model.with_action_mode()
@@ -130,6 +155,7 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         models.extend(fixed_anchor);
         models.extend(uniform);
         models.extend(ablations);
+        models.extend(unrefined);
     }
     let mut seen = std::collections::BTreeSet::new();
     if let Some(m) = models.iter().find(|m| !seen.insert(m.label.as_str())) {

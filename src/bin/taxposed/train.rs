@@ -109,6 +109,10 @@ pub fn resolve_config(name: &str) -> anyhow::Result<ModelConfig> {
             .map_err(|e| anyhow::anyhow!("--config {name}: {e}"))?;
         return Ok(config);
     }
+    if name == "cpu-refine" {
+        // A TAX-Pose by construction (no latent): no variant suffix.
+        return Ok(ModelConfig::cpu_refine());
+    }
     let (base, variant) = if let Some(b) = name.strip_suffix("-uniform") {
         (b, Variant::UniformPrior)
     } else if let Some(b) = name.strip_suffix("-taxpose") {
@@ -123,7 +127,7 @@ pub fn resolve_config(name: &str) -> anyhow::Result<ModelConfig> {
         "tiny" => ModelConfig::tiny(),
         "tiny-equi" => ModelConfig::tiny_equi(),
         other => anyhow::bail!(
-            "--config {other}: unknown preset (cpu-small, cpu-equi, paper, tiny, tiny-equi, each optionally with -uniform or -taxpose, or a .json file)"
+            "--config {other}: unknown preset (cpu-small, cpu-equi, cpu-refine, paper, tiny, tiny-equi, each optionally with -uniform or -taxpose, or a .json file)"
         ),
     };
     if variant != Variant::LearnedPrior {

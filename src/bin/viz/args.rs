@@ -87,6 +87,15 @@ pub struct Args {
     #[arg(long, value_name = "PATH")]
     pub weights: Option<PathBuf>,
 
+    /// Refinement network after the push (`.bpk` of a `cpu-refine` configuration, its JSON
+    /// beside it), in place of the one the weights' configuration names.
+    #[arg(long, value_name = "PATH", conflicts_with = "no_refine")]
+    pub refiner: Option<PathBuf>,
+
+    /// Without the refinement stage, even where the weights' configuration names a refiner.
+    #[arg(long)]
+    pub no_refine: bool,
+
     /// Also write the JSON report (contracts §2) to this file.
     #[arg(long, value_name = "out.json")]
     pub report: Option<PathBuf>,
@@ -159,12 +168,25 @@ pub struct Config {
     pub seed: u64,
     /// Weights.
     pub weights: Weights,
+    /// The refinement stage.
+    pub refiner: RefinerChoice,
     /// Report path.
     pub report: Option<PathBuf>,
     /// Episode reading options.
     pub read: ReadConfig,
     /// The latent sweep, if asked for.
     pub sweep: Option<SweepMode>,
+}
+
+/// Which refinement stage runs after the push.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RefinerChoice {
+    /// The one the weights' configuration names (none if it names none).
+    FromConfig,
+    /// `--refiner PATH`.
+    Given(PathBuf),
+    /// `--no-refine`.
+    Off,
 }
 
 /// How episode files are read (`--at`, `--action-topic`, `--anchor-topic`).
@@ -254,6 +276,11 @@ impl Args {
             samples: self.samples,
             seed: self.seed,
             weights: self.weights.map(Weights::Given).unwrap_or(Weights::Default),
+            refiner: match (self.refiner, self.no_refine) {
+                (Some(p), _) => RefinerChoice::Given(p),
+                (None, true) => RefinerChoice::Off,
+                (None, false) => RefinerChoice::FromConfig,
+            },
             report: self.report,
             read: ReadConfig {
                 at_s: self.at,

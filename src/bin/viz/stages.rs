@@ -1,11 +1,12 @@
 //! The real stages of a run: the episode readers, the model's `Predictor` and the physics oracle.
 
-use crate::args::{Config, Input, Weights};
+use crate::args::{Config, Input, RefinerChoice, Weights};
 use crate::pipeline::{Predicted, Stages};
 use anyhow::{bail, Context, Result};
 use std::time::Instant;
 use taxposed::episode::{read_episode, read_ply_pair, Episode, ReadOptions};
 use taxposed::infer::Predictor;
+use taxposed::refine::Refiner;
 use taxposed::viz::judge::{episode_oracle, judge_samples};
 use taxposed::viz::report::ModelInfo;
 use taxposed::viz::sweep::{decode_sweep, judge_sweep, SweepMode, SweepVerdicts};
@@ -37,6 +38,13 @@ impl RealStages {
         };
         let predictor = Predictor::load(&path)
             .with_context(|| format!("loading weights {}", path.display()))?;
+        let predictor = match &config.refiner {
+            RefinerChoice::FromConfig => predictor,
+            RefinerChoice::Off => predictor.with_refiner(None),
+            RefinerChoice::Given(p) => predictor.with_refiner(Some(
+                Refiner::load(p).with_context(|| format!("--refiner {}", p.display()))?,
+            )),
+        };
         Ok(Self {
             predictor,
             read: ReadOptions {
@@ -57,6 +65,10 @@ impl RealStages {
             config: self.predictor.config().name.clone(),
             weights_sha256: self.predictor.weights_sha256(),
             backend: self.predictor.backend_name().into(),
+            refiner_sha256: self
+                .predictor
+                .refiner()
+                .map(|r| r.weights_sha256().unwrap_or_else(|| "random".into())),
         }
     }
 }
