@@ -215,15 +215,16 @@ impl Refiner {
         if crop.len() < MIN_CROP_POINTS {
             return Ok(None);
         }
+        let mut anchor = crop.clone();
+        if self.crop.with_placed_action {
+            anchor.extend(action_m.iter().map(|p| (before * p).cast::<f32>()));
+        }
         let local = Observation {
             action: observation.action.clone(),
-            anchor: Cloud::from_points(crop),
+            anchor: Cloud::from_points(anchor),
         };
         let prediction = self.predictor.predict(&local, 1, 0)?;
-        Ok(prediction
-            .samples
-            .first()
-            .map(|s| (s.transform, local.anchor.points_m)))
+        Ok(prediction.samples.first().map(|s| (s.transform, crop)))
     }
 }
 
@@ -325,5 +326,33 @@ mod tests {
         assert_eq!(r.before, near);
         // The crop is what lies within the radius of the placed mug.
         assert_eq!(refiner.crop(&obs, &near), r.crop_m);
+    }
+
+    #[test]
+    fn with_the_placed_action_in_its_anchor_the_refiner_answers_differently() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let obs = Observation {
+            action: cloud(&mut rng, 60, [0.0, 0.0, 0.0], 0.05),
+            anchor: cloud(&mut rng, 200, [0.0, 0.0, 0.0], 0.15),
+        };
+        let refiner = |with_placed_action: bool| {
+            let mut config = ModelConfig::tiny_equi().with_variant_set(Variant::TaxPose);
+            config.refine_crop = Some(RefineCrop {
+                radius_m: 0.1,
+                with_placed_action,
+                ..RefineCrop::default()
+            });
+            Refiner::new(Predictor::from_config(&config, 3)).expect("a refiner")
+        };
+        let start = [Isometry3::translation(0.01, 0.0, 0.0)];
+        let a = refiner(false).refine_all(&obs, &start).unwrap()[0]
+            .clone()
+            .unwrap();
+        let b = refiner(true).refine_all(&obs, &start).unwrap()[0]
+            .clone()
+            .unwrap();
+        // The same crop is reported; the network saw the placed mug besides it.
+        assert_eq!(a.crop_m, b.crop_m);
+        assert_ne!(a.after, b.after);
     }
 }

@@ -122,6 +122,13 @@ pub struct RefineCrop {
     /// Training: points sampled on the racks before cropping, all racks together (the
     /// density of a generated episode's observed anchor, 2000 points).
     pub dense_points: usize,
+    /// The placed action points (the first stage's placement; in training the perturbed demo
+    /// mug) join the crop in the refiner's anchor, so that the refiner sees where the first
+    /// stage put the mug: a bi-equivariant network ignores the relative pose of its two
+    /// inputs, and otherwise learns it only through the crop's shape. `false` in
+    /// configurations written before it.
+    #[serde(default)]
+    pub with_placed_action: bool,
 }
 
 impl Default for RefineCrop {
@@ -133,6 +140,7 @@ impl Default for RefineCrop {
             max_offset_m: 0.04,
             max_angle_deg: 20.0,
             dense_points: 2000,
+            with_placed_action: false,
         }
     }
 }
@@ -327,6 +335,18 @@ impl ModelConfig {
             refine_crop: Some(RefineCrop::default()),
             ..Self::cpu_equi()
         }
+    }
+
+    /// [`ModelConfig::cpu_refine`] with the placed mug in the refiner's anchor
+    /// ([`RefineCrop::with_placed_action`]; `cpu-refine-placed`).
+    pub fn cpu_refine_placed() -> Self {
+        let mut c = Self::cpu_refine();
+        c.name = "cpu-refine-placed".into();
+        c.refine_crop = Some(RefineCrop {
+            with_placed_action: true,
+            ..RefineCrop::default()
+        });
+        c
     }
 
     /// The paper's sizes: 1024 points per object, width 512, k 20, ff 1024, 4 heads.

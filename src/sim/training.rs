@@ -292,8 +292,9 @@ pub fn small_perturbation(
 }
 
 /// The anchor points of a refiner's sample (demo frame): those within `crop.radius_m` of the
-/// demo mug moved by a [`small_perturbation`] (where a first stage might have put it); all of
-/// `racks` if none is that near (an occlusion took the peg).
+/// demo mug moved by a [`small_perturbation`] (where a first stage might have put it), all of
+/// `racks` if none is that near (an occlusion took the peg); followed by that moved mug's
+/// points where `crop.with_placed_action`.
 fn crop_around_perturbed(
     racks: &[Point3<f64>],
     mug: &[Point3<f64>],
@@ -303,10 +304,15 @@ fn crop_around_perturbed(
     let delta = small_perturbation(rng, &centroid(mug), crop.max_offset_m, crop.max_angle_deg);
     let placed: Vec<Point3<f64>> = mug.iter().map(|p| delta * p).collect();
     let kept = crop_near(racks, &placed, crop.radius_m);
-    if kept.is_empty() {
-        return racks.to_vec();
+    let mut out: Vec<Point3<f64>> = if kept.is_empty() {
+        racks.to_vec()
+    } else {
+        kept.into_iter().map(|i| racks[i]).collect()
+    };
+    if crop.with_placed_action {
+        out.extend(placed);
     }
-    kept.into_iter().map(|i| racks[i]).collect()
+    out
 }
 
 /// Draws one training sample (see [`TrainingSample`] for the frames). Out-of-range options are
@@ -433,6 +439,35 @@ mod tests {
         }
         // The whole anchor reaches well past the mug (the racks' bases, the other rack).
         assert!(worst_full > 0.2, "{worst_full}");
+    }
+
+    #[test]
+    fn with_the_placed_action_the_moved_mug_joins_the_crop() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mug: Vec<Point3<f64>> = (0..30)
+            .map(|i| Point3::new(0.002 * i as f64, 0.03 * ((i % 5) as f64), 0.1))
+            .collect();
+        let racks: Vec<Point3<f64>> = (0..400)
+            .map(|i| Point3::new(0.001 * i as f64 - 0.2, 0.02, 0.1 + 0.0005 * (i % 7) as f64))
+            .collect();
+        let plain = RefineCrop::default();
+        let placed = RefineCrop {
+            with_placed_action: true,
+            ..plain
+        };
+        let a = crop_around_perturbed(&racks, &mug, &plain, &mut ChaCha8Rng::seed_from_u64(3));
+        let b = crop_around_perturbed(&racks, &mug, &placed, &mut rng);
+        assert!(!a.is_empty() && a.len() < racks.len());
+        assert_eq!(b.len(), a.len() + mug.len());
+        assert_eq!(&b[..a.len()], &a[..]);
+        // The tail is the mug moved rigidly (its distances kept), and moved.
+        let tail = &b[a.len()..];
+        for i in 0..mug.len() {
+            let j = (i * 7 + 3) % mug.len();
+            let d = (mug[i] - mug[j]).norm() - (tail[i] - tail[j]).norm();
+            assert!(d.abs() < 1e-12);
+        }
+        assert!(mug.iter().zip(tail).any(|(p, q)| (p - q).norm() > 1e-6));
     }
 
     #[test]

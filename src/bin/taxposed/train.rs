@@ -109,9 +109,12 @@ pub fn resolve_config(name: &str) -> anyhow::Result<ModelConfig> {
             .map_err(|e| anyhow::anyhow!("--config {name}: {e}"))?;
         return Ok(config);
     }
+    // The refiners are TAX-Poses by construction (no latent): no variant suffix.
     if name == "cpu-refine" {
-        // A TAX-Pose by construction (no latent): no variant suffix.
         return Ok(ModelConfig::cpu_refine());
+    }
+    if name == "cpu-refine-placed" {
+        return Ok(ModelConfig::cpu_refine_placed());
     }
     let (base, variant) = if let Some(b) = name.strip_suffix("-uniform") {
         (b, Variant::UniformPrior)
@@ -127,7 +130,7 @@ pub fn resolve_config(name: &str) -> anyhow::Result<ModelConfig> {
         "tiny" => ModelConfig::tiny(),
         "tiny-equi" => ModelConfig::tiny_equi(),
         other => anyhow::bail!(
-            "--config {other}: unknown preset (cpu-small, cpu-equi, cpu-refine, paper, tiny, tiny-equi, each optionally with -uniform or -taxpose, or a .json file)"
+            "--config {other}: unknown preset (cpu-small, cpu-equi, cpu-refine, cpu-refine-placed, paper, tiny, tiny-equi, each optionally with -uniform or -taxpose, or a .json file)"
         ),
     };
     if variant != Variant::LearnedPrior {
