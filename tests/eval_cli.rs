@@ -9,13 +9,12 @@ fn bin() -> String {
     std::env::var("TAXPOSED_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_taxposed").to_string())
 }
 
-fn tiny_weights(dir: &Path) -> std::path::PathBuf {
-    let out = dir.join("run");
+/// Two training steps of `config` (a preset or a JSON file) into `out`; the weights' path.
+fn train_two_steps(config: &std::ffi::OsStr, out: &Path) -> std::path::PathBuf {
     let o = Command::new(bin())
+        .args(["train", "--config"])
+        .arg(config)
         .args([
-            "train",
-            "--config",
-            "tiny",
             "--steps",
             "2",
             "--batch",
@@ -25,11 +24,15 @@ fn tiny_weights(dir: &Path) -> std::path::PathBuf {
             "--quiet",
             "--out",
         ])
-        .arg(&out)
+        .arg(out)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out.join("taxposed.bpk")
+}
+
+fn tiny_weights(dir: &Path) -> std::path::PathBuf {
+    train_two_steps("tiny".as_ref(), &dir.join("run"))
 }
 
 #[test]
@@ -288,25 +291,7 @@ fn tiny_refiner(dir: &Path) -> std::path::PathBuf {
     });
     let json = dir.join("tiny-refine.json");
     std::fs::write(&json, config.to_string()).unwrap();
-    let out = dir.join("refiner");
-    let o = Command::new(bin())
-        .args(["train", "--config"])
-        .arg(&json)
-        .args([
-            "--steps",
-            "2",
-            "--batch",
-            "2",
-            "--snapshot-every",
-            "0",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    out.join("taxposed.bpk")
+    train_two_steps(json.as_os_str(), &dir.join("refiner"))
 }
 
 #[test]

@@ -452,6 +452,24 @@ fn plausibility_values(p: &Plausibility, rank: usize) -> rerun::DynamicArchetype
         .with_component_from_data("agreement", scalar_f32(p.agreement))
 }
 
+/// X_A at a pose a stage started from (grey, smaller than the placement), with the stage's
+/// values as components.
+fn log_pose_before(
+    rec: &RecordingStream,
+    entity: &str,
+    points_m: &[Point3<f32>],
+    values: &rerun::DynamicArchetype,
+) -> Result<(), LogError> {
+    rec.log(
+        entity,
+        &[
+            &cloud(points_m, colormap::UNKNOWN, RADIUS_PLACEMENT_M * 0.6) as &dyn AsComponents,
+            values,
+        ],
+    )?;
+    Ok(())
+}
+
 fn log_sample(
     rec: &RecordingStream,
     k: usize,
@@ -555,16 +573,11 @@ fn log_sample(
             .with_component_from_data("clearance_before_m", scalar_f32(push.min_distance_before_m))
             .with_component_from_data("clearance_after_m", scalar_f32(push.min_distance_after_m))
             .with_component_from_data("iterations", scalar_u32(push.iterations));
-        rec.log(
-            paths::sample_before_push(k),
-            &[
-                &cloud(
-                    &before.points_m,
-                    colormap::UNKNOWN,
-                    RADIUS_PLACEMENT_M * 0.6,
-                ) as &dyn AsComponents,
-                &values,
-            ],
+        log_pose_before(
+            rec,
+            &paths::sample_before_push(k),
+            &before.points_m,
+            &values,
         )?;
     }
 
@@ -589,16 +602,11 @@ fn log_sample(
                 ),
             )
             .with_component_from_data("crop_points", scalar_u32(refine.crop_m.len()));
-        rec.log(
-            paths::sample_before_refine(k),
-            &[
-                &cloud(
-                    &before.points_m,
-                    colormap::UNKNOWN,
-                    RADIUS_PLACEMENT_M * 0.6,
-                ) as &dyn AsComponents,
-                &values,
-            ],
+        log_pose_before(
+            rec,
+            &paths::sample_before_refine(k),
+            &before.points_m,
+            &values,
         )?;
         rec.log(
             paths::sample_refine_crop(k),
