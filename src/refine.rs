@@ -49,6 +49,9 @@ pub struct Refiner {
     push: Option<PushOutConfig>,
 }
 
+/// The refiner's pose for one placement (before its push) and its crop (world frame).
+type Unpushed = (Isometry3<f64>, Vec<Point3<f32>>);
+
 /// Fewest crop points the refiner is run on; a placement with fewer observed anchor points
 /// near it (far from every rack) is left as the first stage made it.
 pub const MIN_CROP_POINTS: usize = 16;
@@ -155,7 +158,7 @@ impl Refiner {
         let action = self.action_points(observation);
         let mut error = None;
         let out = on_distinct_poses(placements, |distinct| {
-            let mut refined: Vec<Option<(Isometry3<f64>, Vec<Point3<f32>>)>> = Vec::new();
+            let mut refined: Vec<Option<Unpushed>> = Vec::new();
             for before in distinct {
                 match self.refine_one(observation, &action, before) {
                     Ok(r) => refined.push(r),
@@ -210,7 +213,7 @@ impl Refiner {
         observation: &Observation,
         action_m: &[Point3<f64>],
         before: &Isometry3<f64>,
-    ) -> Result<Option<(Isometry3<f64>, Vec<Point3<f32>>)>, ModelError> {
+    ) -> Result<Option<Unpushed>, ModelError> {
         let crop = self.crop_with(observation, action_m, before);
         if crop.len() < MIN_CROP_POINTS {
             return Ok(None);

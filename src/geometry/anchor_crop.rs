@@ -14,7 +14,7 @@ pub fn crop_near(
     placed_action_m: &[Point3<f64>],
     radius_m: f64,
 ) -> Vec<usize> {
-    if !(radius_m > 0.0) || placed_action_m.is_empty() {
+    if radius_m.is_nan() || radius_m <= 0.0 || placed_action_m.is_empty() {
         return Vec::new();
     }
     let r2 = radius_m * radius_m;
