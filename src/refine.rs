@@ -19,6 +19,7 @@ use crate::episode::{Cloud, Observation};
 use crate::geometry::anchor_crop::crop_near;
 use crate::geometry::distinct::on_distinct_poses;
 use crate::geometry::farthest_point::farthest_point_indices;
+use crate::geometry::pose_error::displacement_m;
 use crate::geometry::push_out::{push_out_all, PushOut};
 use crate::infer::Predictor;
 use crate::model::config::{PushOutConfig, RefineCrop, Variant};
@@ -38,6 +39,21 @@ pub struct Refined {
     /// `[C, 3]` the observed anchor points in the crop around `before`, the refiner's anchor
     /// (before its own downsampling), world frame, metres.
     pub crop_m: Vec<Point3<f32>>,
+}
+
+impl Refined {
+    /// How far the refinement moved the observed mug at `observed_m` (its centroid, world
+    /// frame), metres.
+    pub fn moved_m(&self, observed_m: &Point3<f64>) -> f64 {
+        displacement_m(&self.before, &self.after, observed_m)
+    }
+
+    /// How far the refinement turned the mug, degrees.
+    pub fn turned_deg(&self) -> f64 {
+        (self.before.rotation.inverse() * self.after.rotation)
+            .angle()
+            .to_degrees()
+    }
 }
 
 /// A refiner network and its crop.
@@ -98,11 +114,6 @@ impl Refiner {
         Ok(Arc::new(Self::new(Predictor::load(weights)?)?))
     }
 
-    /// The refiner's network (its configuration without the push).
-    pub fn predictor(&self) -> &Predictor {
-        &self.predictor
-    }
-
     /// SHA-256 of the refiner's `.bpk` file (None for a random initialisation).
     pub fn weights_sha256(&self) -> Option<String> {
         self.predictor.weights_sha256()
@@ -117,8 +128,8 @@ impl Refiner {
         observation: &Observation,
         placed_from_observed: &Isometry3<f64>,
     ) -> Vec<Point3<f32>> {
-        let action = self.action_points(observation);
-        self.crop_with(observation, &action, placed_from_observed)
+        let placed = placed(&self.action_points(observation), placed_from_observed);
+        self.crop_with(observation, &anchor_f64(observation), &placed)
     }
 
     fn action_points(&self, observation: &Observation) -> Vec<Point3<f64>> {
@@ -129,20 +140,15 @@ impl Refiner {
             .collect()
     }
 
+    /// The observed anchor points (`anchor_m`: the same in f64) within the crop radius of
+    /// `placed_m`.
     fn crop_with(
         &self,
         observation: &Observation,
-        action_m: &[Point3<f64>],
-        placed_from_observed: &Isometry3<f64>,
+        anchor_m: &[Point3<f64>],
+        placed_m: &[Point3<f64>],
     ) -> Vec<Point3<f32>> {
-        let placed: Vec<Point3<f64>> = action_m.iter().map(|p| placed_from_observed * p).collect();
-        let anchor: Vec<Point3<f64>> = observation
-            .anchor
-            .points_m
-            .iter()
-            .map(|p| p.cast::<f64>())
-            .collect();
-        crop_near(&anchor, &placed, self.crop.radius_m)
+        crop_near(anchor_m, placed_m, self.crop.radius_m)
             .into_iter()
             .map(|i| observation.anchor.points_m[i])
             .collect()
@@ -156,11 +162,12 @@ impl Refiner {
         placements: &[Isometry3<f64>],
     ) -> Result<Vec<Option<Refined>>, ModelError> {
         let action = self.action_points(observation);
+        let anchor = anchor_f64(observation);
         let mut error = None;
         let out = on_distinct_poses(placements, |distinct| {
             let mut refined: Vec<Option<Unpushed>> = Vec::new();
             for before in distinct {
-                match self.refine_one(observation, &action, before) {
+                match self.refine_one(observation, &action, &anchor, before) {
                     Ok(r) => refined.push(r),
                     Err(e) => {
                         error = Some(e);
@@ -186,11 +193,8 @@ impl Refiner {
                 .zip(refined)
                 .map(|(before, r)| {
                     r.map(|(pose, crop_m)| {
-                        let push = if self.push.is_some() {
-                            pushes.next()
-                        } else {
-                            None
-                        };
+                        // One push per refined pose, in order (none without a push).
+                        let push = pushes.next();
                         Refined {
                             before: *before,
                             after: push.as_ref().map_or(pose, |p| p.after),
@@ -212,15 +216,17 @@ impl Refiner {
         &self,
         observation: &Observation,
         action_m: &[Point3<f64>],
+        anchor_m: &[Point3<f64>],
         before: &Isometry3<f64>,
     ) -> Result<Option<Unpushed>, ModelError> {
-        let crop = self.crop_with(observation, action_m, before);
+        let placed_m = placed(action_m, before);
+        let crop = self.crop_with(observation, anchor_m, &placed_m);
         if crop.len() < MIN_CROP_POINTS {
             return Ok(None);
         }
         let mut anchor = crop.clone();
         if self.crop.with_placed_action {
-            anchor.extend(action_m.iter().map(|p| (before * p).cast::<f32>()));
+            anchor.extend(placed_m.iter().map(|p| p.cast::<f32>()));
         }
         let local = Observation {
             action: observation.action.clone(),
@@ -229,6 +235,21 @@ impl Refiner {
         let prediction = self.predictor.predict(&local, 1, 0)?;
         Ok(prediction.samples.first().map(|s| (s.transform, crop)))
     }
+}
+
+/// `action_m` moved by `placed_from_observed` (world frame, metres).
+fn placed(action_m: &[Point3<f64>], placed_from_observed: &Isometry3<f64>) -> Vec<Point3<f64>> {
+    action_m.iter().map(|p| placed_from_observed * p).collect()
+}
+
+/// The observed anchor points in f64 (world frame, metres).
+fn anchor_f64(observation: &Observation) -> Vec<Point3<f64>> {
+    observation
+        .anchor
+        .points_m
+        .iter()
+        .map(|p| p.cast::<f64>())
+        .collect()
 }
 
 #[cfg(test)]

@@ -11,7 +11,6 @@ use super::colormap::{self, LinearScale, LogScale, Rgb};
 use super::entity_paths as paths;
 use super::summary;
 use crate::episode::{Episode, Mesh};
-use crate::geometry::pose_error::displacement_m;
 use crate::infer::{Prediction, Sample};
 use crate::ranking::Plausibility;
 use nalgebra::{Isometry3, Point3};
@@ -589,18 +588,8 @@ fn log_sample(
             .centroid_m()
             .unwrap_or(Point3::origin());
         let values = rerun::DynamicArchetype::new(paths::REFINE_ARCHETYPE)
-            .with_component_from_data(
-                "moved_m",
-                scalar_f32(displacement_m(&refine.before, &refine.after, &centroid)),
-            )
-            .with_component_from_data(
-                "turned_deg",
-                scalar_f32(
-                    (refine.before.rotation.inverse() * refine.after.rotation)
-                        .angle()
-                        .to_degrees(),
-                ),
-            )
+            .with_component_from_data("moved_m", scalar_f32(refine.moved_m(&centroid)))
+            .with_component_from_data("turned_deg", scalar_f32(refine.turned_deg()))
             .with_component_from_data("crop_points", scalar_u32(refine.crop_m.len()));
         log_pose_before(
             rec,

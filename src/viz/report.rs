@@ -7,7 +7,6 @@
 use super::analysis::EpisodeAnalysis;
 use super::sweep::{SweepAnalysis, SweptSide};
 use crate::episode::Episode;
-use crate::geometry::pose_error::displacement_m;
 use crate::infer::Prediction;
 use crate::ranking::Plausibility;
 use nalgebra::Isometry3;
@@ -413,10 +412,8 @@ impl EpisodeReport {
                 }),
                 refine: s.refine.as_ref().map(|r| RefineReport {
                     transform_before: matrix(&r.before),
-                    moved_m: displacement_m(&r.before, &r.after, &centroid),
-                    turned_deg: (r.before.rotation.inverse() * r.after.rotation)
-                        .angle()
-                        .to_degrees(),
+                    moved_m: r.moved_m(&centroid),
+                    turned_deg: r.turned_deg(),
                     crop_points: r.crop_m.len(),
                 }),
                 plausibility: *plaus,
