@@ -105,12 +105,23 @@ pub struct ExampleMaker {
     pub demos: Option<Arc<Demos>>,
     /// Share of examples drawn from `demos`.
     pub episode_share: f64,
+    /// A mixed-rack set (empty: every sim scene has `sim.racks` racks). Each batch draws one
+    /// rack count r from this list; its examples get `sim.points_anchor · r / sim.racks`
+    /// anchor points, the density of a `sim.racks`-rack scene, so that one batch shares one
+    /// anchor size and every rack count meets the network at the density inference gives it.
+    pub rack_mix: Vec<usize>,
+}
+
+/// Anchor points of an r-rack scene at the density of `points_anchor` points on `racks` racks
+/// (at least 1).
+pub fn anchor_points_for_racks(points_anchor: usize, racks: usize, r: usize) -> usize {
+    ((points_anchor * r) as f64 / racks.max(1) as f64).round().max(1.0) as usize
 }
 
 impl ExampleMaker {
     /// `batch` examples from `rng`.
     pub fn batch(&self, batch: usize, rng: &mut StepRng) -> Vec<TrainingExample> {
-        (0..batch).map(|_| self.example(&self.sim, rng)).collect()
+        self.batch_with_max_tilt(batch, self.sim.max_tilt_rad, rng)
     }
 
     /// `batch` examples from `rng` with the sim mug's tilt from upright bounded by
@@ -122,10 +133,18 @@ impl ExampleMaker {
         max_tilt_rad: Option<f64>,
         rng: &mut StepRng,
     ) -> Vec<TrainingExample> {
-        let sim = SampleOptions {
+        let mut sim = SampleOptions {
             max_tilt_rad,
             ..self.sim.clone()
         };
+        // Drawn only with a mix, so that a run without one keeps its random stream.
+        if !self.rack_mix.is_empty() {
+            let r = self.rack_mix[rng.random_range(0..self.rack_mix.len())];
+            if sim.crop.is_none() {
+                sim.points_anchor = anchor_points_for_racks(sim.points_anchor, sim.racks, r);
+            }
+            sim.racks = r;
+        }
         (0..batch).map(|_| self.example(&sim, rng)).collect()
     }
 
@@ -133,12 +152,7 @@ impl ExampleMaker {
         if let Some(demos) = &self.demos {
             if !demos.demos.is_empty() && rng.random_bool(self.episode_share) {
                 let (_, demo) = &demos.demos[rng.random_range(0..demos.demos.len())];
-                return example_from_demo(
-                    demo,
-                    self.sim.points_action,
-                    self.sim.points_anchor,
-                    rng,
-                );
+                return example_from_demo(demo, sim.points_action, sim.points_anchor, rng);
             }
         }
         let s = training_sample(rng, sim);
@@ -226,12 +240,41 @@ mod tests {
             },
             demos: None,
             episode_share: 0.0,
+            rack_mix: Vec::new(),
         };
         let a = maker.batch(2, &mut step_rng(3, 5));
         let b = maker.batch(2, &mut step_rng(3, 5));
         let c = maker.batch(2, &mut step_rng(3, 6));
         assert_eq!(a[1].observation, b[1].observation);
         assert_ne!(a[0].observation, c[0].observation);
+    }
+
+    #[test]
+    fn a_rack_mix_gives_each_batch_one_count_at_the_reference_density() {
+        let maker = ExampleMaker {
+            sim: SampleOptions {
+                racks: 2,
+                points_action: 16,
+                points_anchor: 40,
+                augment: false,
+                ..Default::default()
+            },
+            demos: None,
+            episode_share: 0.0,
+            rack_mix: vec![1, 3],
+        };
+        let mut sizes = std::collections::BTreeSet::new();
+        for step in 0..12 {
+            let batch = maker.batch(2, &mut step_rng(4, step));
+            let n = batch[0].observation.anchor.len();
+            assert!(batch.iter().all(|e| e.observation.anchor.len() == n));
+            assert!(batch.iter().all(|e| e.demo.anchor.len() == n));
+            sizes.insert(n);
+        }
+        // 40 points on 2 racks: 20 on one rack, 60 on three; no batch keeps the 2-rack size.
+        assert_eq!(sizes.into_iter().collect::<Vec<_>>(), vec![20, 60]);
+        assert_eq!(anchor_points_for_racks(192, 2, 3), 288);
+        assert_eq!(anchor_points_for_racks(1, 2, 1), 1);
     }
 
     #[test]

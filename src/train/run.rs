@@ -494,6 +494,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         },
         demos,
         episode_share: state.train.episode_share,
+        rack_mix: state.train.rack_mix.clone(),
     };
     let batch_size = state.train.batch_size;
     let mut pipeline = Pipeline::start(

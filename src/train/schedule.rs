@@ -39,8 +39,14 @@ pub struct TrainConfig {
     pub kl_warmup_steps: u64,
     /// Adam ε.
     pub adam_epsilon: f32,
-    /// Racks per training scene (the paper trains on 2).
+    /// Racks per training scene (the paper trains on 2); with `rack_mix`, the count whose
+    /// scenes get `points_anchor` anchor points.
     pub racks: usize,
+    /// A mixed-rack training set: each batch's sim scenes draw their rack count from this
+    /// list, at the anchor density of a `racks`-rack scene (`train::data::ExampleMaker`).
+    /// Empty: always `racks` (and checkpoints written before this field read as empty).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub rack_mix: Vec<usize>,
     /// How sim examples pose the mug in X (checkpoints written before this field read as
     /// the paper's arbitrary poses).
     #[serde(default)]
@@ -90,6 +96,7 @@ impl TrainConfig {
             kl_warmup_steps: 0,
             adam_epsilon: 1e-8,
             racks: 2,
+            rack_mix: Vec::new(),
             mug_pose: MugPose::Arbitrary,
             tilt_curriculum_steps: 0,
             init_weights: None,
@@ -171,6 +178,12 @@ impl TrainConfig {
             ),
             (self.racks >= 1, "racks must be at least 1"),
             (
+                self.rack_mix
+                    .iter()
+                    .all(|r| (1..=crate::sim::scene::MAX_RACKS).contains(r)),
+                "every rack count of the mix must be between 1 and 8",
+            ),
+            (
                 self.tilt_curriculum_steps == 0 || self.mug_pose == MugPose::Arbitrary,
                 "a tilt curriculum needs the arbitrary mug pose",
             ),
@@ -209,6 +222,28 @@ mod tests {
         assert!(c.validate().is_ok());
         let bad = TrainConfig { batch_size: 0, ..c };
         assert_eq!(bad.validate().unwrap_err(), "batch size must be at least 1");
+    }
+
+    #[test]
+    fn a_rack_mix_holds_only_counts_the_sim_builds() {
+        let c = TrainConfig::cpu_default(100);
+        let mixed = TrainConfig {
+            rack_mix: vec![1, 2, 3],
+            ..c.clone()
+        };
+        assert!(mixed.validate().is_ok());
+        for bad in [0, 9] {
+            let bad = TrainConfig {
+                rack_mix: vec![1, bad],
+                ..c.clone()
+            };
+            assert_eq!(
+                bad.validate().unwrap_err(),
+                "every rack count of the mix must be between 1 and 8"
+            );
+        }
+        // A run without a mix writes the same checkpoint JSON as before the field existed.
+        assert!(!serde_json::to_string(&c).unwrap().contains("rack_mix"));
     }
 
     #[test]

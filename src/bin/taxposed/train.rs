@@ -65,6 +65,10 @@ pub struct TrainArgs {
     /// Racks per training scene.
     #[arg(long, default_value_t = 2)]
     pub racks: usize,
+    /// A mixed-rack training set, e.g. `1,2,3`: each batch draws its rack count from the list,
+    /// at the anchor density of a --racks scene (default: every scene has --racks racks).
+    #[arg(long, value_delimiter = ',')]
+    pub rack_mix: Vec<usize>,
     /// How sim examples pose the mug in X: `arbitrary` (a uniform rotation, the paper's
     /// augmentation) or `upright` (standing on the table at a random yaw).
     #[arg(long, default_value = "arbitrary")]
@@ -152,6 +156,7 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<ExitCode> {
     train.kl_weight = args.kl_weight;
     train.kl_warmup_steps = args.kl_warmup_steps;
     train.racks = args.racks;
+    train.rack_mix = args.rack_mix.clone();
     train.mug_pose = args.mug_pose;
     train.tilt_curriculum_steps = args.tilt_curriculum_steps;
     train.init_weights = args.init.clone();
