@@ -115,7 +115,9 @@ pub struct ExampleMaker {
 /// Anchor points of an r-rack scene at the density of `points_anchor` points on `racks` racks
 /// (at least 1).
 pub fn anchor_points_for_racks(points_anchor: usize, racks: usize, r: usize) -> usize {
-    ((points_anchor * r) as f64 / racks.max(1) as f64).round().max(1.0) as usize
+    ((points_anchor * r) as f64 / racks.max(1) as f64)
+        .round()
+        .max(1.0) as usize
 }
 
 impl ExampleMaker {
