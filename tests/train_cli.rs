@@ -154,6 +154,55 @@ fn resume_continues_bit_for_bit_with_vector_neurons() {
     assert!(a == b, "weights differ after resume");
 }
 
+/// A mixed-rack run (batches of 1 or 3 racks, anchors of different sizes) trains, records its
+/// mix, resumes bit for bit; a count the sim cannot build is one line and no run.
+#[test]
+fn a_rack_mix_run_resumes_bit_for_bit_and_a_bad_count_is_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let straight = tmp.path().join("straight");
+    let split = tmp.path().join("split");
+    let args = |steps: &'static str| {
+        [
+            "--steps",
+            steps,
+            "--stage1-steps",
+            "2",
+            "--seed",
+            "6",
+            "--rack-mix",
+            "1,3",
+        ]
+    };
+    ok(&train(&straight, &args("6")));
+    ok(&train(&split, &args("4")));
+    let mut resume = vec!["--resume"];
+    resume.extend(args("6"));
+    ok(&train(&split, &resume));
+    assert_eq!(logged_losses(&straight), logged_losses(&split));
+    assert!(!logged_losses(&straight).is_empty());
+    let a = tensor_bytes(&straight.join("taxposed.bpk"));
+    let b = tensor_bytes(&split.join("taxposed.bpk"));
+    assert!(a == b, "weights differ after resume");
+    let summary = std::fs::read_to_string(straight.join("train_summary.json")).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(
+        summary["train_config"]["rack_mix"],
+        serde_json::json!([1, 3]),
+        "{summary}"
+    );
+
+    let bad = tmp.path().join("bad");
+    let o = train(&bad, &["--steps", "2", "--rack-mix", "2,9"]);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("every rack count of the mix must be between 1 and 8")
+            && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(!bad.join("taxposed.bpk").exists());
+}
+
 #[test]
 fn a_run_killed_at_any_moment_resumes_to_the_same_weights() {
     let tmp = tempfile::tempdir().unwrap();
