@@ -19,7 +19,7 @@ use crate::episode::{Cloud, Observation};
 use crate::geometry::anchor_crop::crop_near;
 use crate::geometry::distinct::on_distinct_poses;
 use crate::geometry::farthest_point::farthest_point_indices;
-use crate::geometry::pose_error::displacement_m;
+use crate::geometry::pose_error::{displacement_m, pose_error};
 use crate::geometry::push_out::{push_out_all, PushOut};
 use crate::infer::Predictor;
 use crate::model::config::{PushOutConfig, RefineCrop, Variant};
@@ -50,9 +50,7 @@ impl Refined {
 
     /// How far the refinement turned the mug, degrees.
     pub fn turned_deg(&self) -> f64 {
-        (self.before.rotation.inverse() * self.after.rotation)
-            .angle()
-            .to_degrees()
+        pose_error(&self.before, &self.after).rotation_deg
     }
 }
 
