@@ -134,24 +134,38 @@ fn resume_continues_bit_for_bit() {
     assert!(a == b, "weights differ after resume");
 }
 
-/// The same with Vector Neurons (`tiny-equi`), whose edge convolutions run the fused kernel
-/// with its hand-written backward.
-#[test]
-fn resume_continues_bit_for_bit_with_vector_neurons() {
-    let tmp = tempfile::tempdir().unwrap();
-    let straight = tmp.path().join("straight");
-    let split = tmp.path().join("split");
-    let args = |steps: &'static str| ["--steps", steps, "--stage1-steps", "3", "--seed", "5"];
-    ok(&train_config("tiny-equi", &straight, &args("8")));
-    ok(&train_config("tiny-equi", &split, &args("4")));
+/// Trains `config` with `args(total)` in one run and with `args(split_at)` then `--resume` +
+/// `args(total)` in two, in `dir`; asserts the two logged the same losses (some) and wrote the
+/// same weights. Returns the one-run directory.
+fn assert_resumes_bit_for_bit<const N: usize>(
+    config: &str,
+    dir: &Path,
+    args: impl Fn(&'static str) -> [&'static str; N],
+    split_at: &'static str,
+    total: &'static str,
+) -> std::path::PathBuf {
+    let straight = dir.join("straight");
+    let split = dir.join("split");
+    ok(&train_config(config, &straight, &args(total)));
+    ok(&train_config(config, &split, &args(split_at)));
     let mut resume = vec!["--resume"];
-    resume.extend(args("8"));
-    ok(&train_config("tiny-equi", &split, &resume));
+    resume.extend(args(total));
+    ok(&train_config(config, &split, &resume));
     assert_eq!(logged_losses(&straight), logged_losses(&split));
     assert!(!logged_losses(&straight).is_empty());
     let a = tensor_bytes(&straight.join("taxposed.bpk"));
     let b = tensor_bytes(&split.join("taxposed.bpk"));
     assert!(a == b, "weights differ after resume");
+    straight
+}
+
+/// The same with Vector Neurons (`tiny-equi`), whose edge convolutions run the fused kernel
+/// with its hand-written backward.
+#[test]
+fn resume_continues_bit_for_bit_with_vector_neurons() {
+    let tmp = tempfile::tempdir().unwrap();
+    let args = |steps: &'static str| ["--steps", steps, "--stage1-steps", "3", "--seed", "5"];
+    assert_resumes_bit_for_bit("tiny-equi", tmp.path(), args, "4", "8");
 }
 
 /// A mixed-rack run (batches of 1 or 3 racks, anchors of different sizes) trains, records its
@@ -159,8 +173,6 @@ fn resume_continues_bit_for_bit_with_vector_neurons() {
 #[test]
 fn a_rack_mix_run_resumes_bit_for_bit_and_a_bad_count_is_one_line() {
     let tmp = tempfile::tempdir().unwrap();
-    let straight = tmp.path().join("straight");
-    let split = tmp.path().join("split");
     let args = |steps: &'static str| {
         [
             "--steps",
@@ -173,16 +185,7 @@ fn a_rack_mix_run_resumes_bit_for_bit_and_a_bad_count_is_one_line() {
             "1,3",
         ]
     };
-    ok(&train(&straight, &args("6")));
-    ok(&train(&split, &args("4")));
-    let mut resume = vec!["--resume"];
-    resume.extend(args("6"));
-    ok(&train(&split, &resume));
-    assert_eq!(logged_losses(&straight), logged_losses(&split));
-    assert!(!logged_losses(&straight).is_empty());
-    let a = tensor_bytes(&straight.join("taxposed.bpk"));
-    let b = tensor_bytes(&split.join("taxposed.bpk"));
-    assert!(a == b, "weights differ after resume");
+    let straight = assert_resumes_bit_for_bit("tiny", tmp.path(), args, "4", "6");
     let summary = std::fs::read_to_string(straight.join("train_summary.json")).unwrap();
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
     assert_eq!(
