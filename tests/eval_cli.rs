@@ -350,3 +350,68 @@ fn a_refiner_adds_its_stage_and_its_ablation_row_and_a_wrong_one_is_one_line() {
     );
     assert!(!bad.exists());
 }
+
+#[test]
+fn a_floor_on_the_spaced_anchor_has_its_ablation_row_and_a_floor_below_k_is_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let with_floor = |fewest: usize| -> std::path::PathBuf {
+        let mut config: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
+                .unwrap();
+        config["anchor_spacing_m"] = 0.03.into();
+        config["anchor_points_fewest"] = fewest.into();
+        let dir = tmp.path().join(format!("floor-{fewest}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(&weights, dir.join("taxposed.bpk")).unwrap();
+        std::fs::write(dir.join("taxposed.json"), config.to_string()).unwrap();
+        dir.join("taxposed.bpk")
+    };
+    let eval = |model: &Path| {
+        Command::new(bin())
+            .args(["eval", "--model"])
+            .arg(model)
+            .args([
+                "--with-fixed-anchor-points",
+                "--with-spacing-only",
+                "--racks",
+                "1",
+                "--episodes",
+                "1",
+                "--samples",
+                "2",
+                "--threads",
+                "1",
+                "--quiet",
+            ])
+            .output()
+            .unwrap()
+    };
+    let o = eval(&with_floor(40));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    let rows: Vec<&str> = table.lines().skip(2).collect();
+    assert_eq!(rows.len(), 3, "{table}");
+    assert!(rows[0].starts_with("TAX-PoseD (learned prior) "), "{table}");
+    assert!(
+        rows[1].starts_with("TAX-PoseD (learned prior) (fixed N_B)"),
+        "{table}"
+    );
+    assert!(
+        rows[2].starts_with("TAX-PoseD (learned prior) (spacing only)"),
+        "{table}"
+    );
+
+    // Without a floor (and without a spacing) neither ablation has a row.
+    let o = eval(&weights);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 3);
+
+    // The tiny network has k = 8: a floor of 4 points cannot make its kNN graph.
+    let o = eval(&with_floor(4));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("anchor_points_fewest"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -248,6 +248,23 @@ fn presets_validate_and_round_trip_through_json() {
     let mut bad = ModelConfig::tiny();
     bad.heads = 5;
     assert!(bad.validate().unwrap_err().contains("heads"));
+    for fewest in [
+        ModelConfig::tiny().k - 1,
+        4 * ModelConfig::tiny().points_anchor + 1,
+    ] {
+        let bad = ModelConfig {
+            anchor_points_fewest: Some(fewest),
+            ..ModelConfig::tiny()
+        };
+        let e = bad.validate().unwrap_err();
+        assert!(e.contains("anchor_points_fewest"), "{fewest}: {e}");
+    }
+    let floor = ModelConfig {
+        anchor_points_fewest: Some(30),
+        ..ModelConfig::tiny()
+    };
+    floor.validate().unwrap();
+    assert_eq!(floor.anchor_points_range(), (30, 4 * floor.points_anchor));
 }
 
 #[test]
@@ -299,15 +316,26 @@ fn fine_tuning_may_change_the_recipe_but_not_the_network() {
 
 #[test]
 fn the_anchor_is_seen_at_one_density_whatever_the_number_of_racks() {
-    // The shipped configuration samples the anchor by spacing: a 1-rack anchor gets about half
-    // the points of a 2-rack one and a 3-rack anchor about 1.5 times, within the configured
-    // range; with the spacing off (the paper) every anchor gets exactly `points_anchor`.
+    // The shipped configuration samples the anchor by spacing with a floor: by the spacing
+    // alone a 1-rack anchor gets about half the points of a 2-rack one and a 3-rack anchor
+    // about 1.5 times, within the configured range; the floor lifts the 1-rack anchor to
+    // `anchor_points_fewest` and leaves the 3-rack one as the spacing gives it; with the
+    // spacing off (the paper) every anchor gets exactly `points_anchor`.
     let shipped = Predictor::load(&Predictor::default_weights()).unwrap();
     let config = shipped.config().clone();
+    let floor = config
+        .anchor_points_fewest
+        .expect("the shipped anchor has a floor");
     let (fewest, most) = config.anchor_points_range();
-    let mut fixed_config = config.clone();
-    fixed_config.anchor_spacing_m = None;
-    let fixed = Predictor::from_network(shipped.network().clone(), fixed_config);
+    assert_eq!(fewest, floor);
+    let with = |edit: &dyn Fn(&mut ModelConfig)| {
+        let mut c = config.clone();
+        edit(&mut c);
+        Predictor::from_network(shipped.network().clone(), c)
+    };
+    let fixed = with(&|c| c.anchor_spacing_m = None);
+    let spacing_only = with(&|c| c.anchor_points_fewest = None);
+    let (default_fewest, _) = spacing_only.config().anchor_points_range();
     let mut counts = Vec::new();
     for racks in 1..=3 {
         let mut per_scene = Vec::new();
@@ -321,7 +349,14 @@ fn the_anchor_is_seen_at_one_density_whatever_the_number_of_racks() {
             assert_eq!(p.samples[0].weights_anchor.len(), n);
             let q = fixed.predict(&episode.observation, 1, 0).unwrap();
             assert_eq!(q.anchor_points_m.len(), config.points_anchor);
-            per_scene.push(n as f64);
+            let s = spacing_only.predict(&episode.observation, 1, 0).unwrap();
+            let spaced = s.anchor_points_m.len();
+            assert!((default_fewest..=most).contains(&spaced), "{spaced}");
+            // The floor only adds points, and farthest-point sampling keeps the spacing's
+            // points as the first ones.
+            assert_eq!(n, spaced.max(floor), "{racks} racks");
+            assert_eq!(p.anchor_points_m[..spaced], s.anchor_points_m[..]);
+            per_scene.push(spaced as f64);
         }
         counts.push(per_scene.iter().sum::<f64>() / per_scene.len() as f64);
     }
@@ -329,4 +364,5 @@ fn the_anchor_is_seen_at_one_density_whatever_the_number_of_racks() {
     assert!((0.35..0.65).contains(&(one / two)), "{counts:?}");
     assert!((1.2..1.8).contains(&(three / two)), "{counts:?}");
     assert!((150.0..240.0).contains(&two), "{counts:?}");
+    assert!(one < floor as f64 && three > floor as f64, "{counts:?}");
 }

@@ -216,6 +216,18 @@ impl EvalModel {
         Some(self.same_network_with("fixed N_B", config))
     }
 
+    /// For a model that sets a floor on its spaced anchor (`anchor_points_fewest`): the same
+    /// weights with the default floor, the spacing alone (its "(spacing only)" ablation row);
+    /// `None` otherwise.
+    pub fn with_spacing_only(&self) -> Option<Self> {
+        let config = self.predictor.config();
+        config.anchor_spacing_m?;
+        config.anchor_points_fewest?;
+        let mut config = config.clone();
+        config.anchor_points_fewest = None;
+        Some(self.same_network_with("spacing only", config))
+    }
+
     /// The same network and weights under another inference `config`, labelled
     /// `"{label} ({suffix})"`: an ablation row.
     fn same_network_with(&self, suffix: &str, config: ModelConfig) -> Self {

@@ -219,6 +219,11 @@ pub struct ModelConfig {
     /// --bench anchor_spacing`). `None`: exactly `points_anchor` (the paper). Training is
     /// unchanged.
     pub anchor_spacing_m: Option<f64>,
+    /// Inference with [`Self::anchor_spacing_m`]: the fewest anchor points taken, however few
+    /// the spacing gives, so that an anchor smaller than the training scenes' (one rack) is seen
+    /// at `points_anchor` points, denser than the spacing, while a larger one (three racks) keeps
+    /// the spacing's density. `None`: `max(k, points_anchor / 4)`. Training is unchanged.
+    pub anchor_points_fewest: Option<usize>,
     /// A refiner network ([`RefineCrop`]): trained on local crops around perturbed demo
     /// placements and applied to a first stage's placements. `None`: a first-stage network.
     pub refine_crop: Option<RefineCrop>,
@@ -243,9 +248,14 @@ pub enum LatentPick {
 
 impl ModelConfig {
     /// The fewest and most anchor points inference takes with [`Self::anchor_spacing_m`]:
-    /// `max(k, points_anchor / 4)` and `4 · points_anchor`.
+    /// [`Self::anchor_points_fewest`] (default `max(k, points_anchor / 4)`) and
+    /// `4 · points_anchor`.
     pub fn anchor_points_range(&self) -> (usize, usize) {
-        (self.k.max(self.points_anchor / 4), 4 * self.points_anchor)
+        let most = 4 * self.points_anchor;
+        let fewest = self
+            .anchor_points_fewest
+            .unwrap_or(self.k.max(self.points_anchor / 4));
+        (fewest, most)
     }
 
     /// The paper's architecture at CPU sizes (`cpu-small`, shipped until session 4, now in
@@ -285,6 +295,7 @@ impl ModelConfig {
             anchor_flow: None,
             action_latent: None,
             anchor_spacing_m: None,
+            anchor_points_fewest: None,
             refine_crop: None,
             refiner: None,
         }
@@ -295,7 +306,10 @@ impl ModelConfig {
     /// anchor budget), width 128, k 16, softplus weights, the mean-distance loss in decimetres,
     /// action-only Procrustes and losses (`anchor_flow: false`) and the collision-aware push at
     /// 14 mm ([`PushOutConfig::wide`]). At inference the anchor is sampled by spacing,
-    /// [`CPU_EQUI_ANCHOR_SPACING_M`], and p_A is taken at its mode ([`LatentPick::Mode`]; p_B,
+    /// [`CPU_EQUI_ANCHOR_SPACING_M`], with at least 192 points (`anchor_points_fewest`: a
+    /// 1-rack anchor at the 2-rack point count; validation scenes, seed 2000, 60 per rack
+    /// count, mean success over K = 16: 0.945 → 0.986 on 1 rack, 0.976 → 0.980 on 2, 3 racks
+    /// unchanged at 0.952, session 16), and p_A is taken at its mode ([`LatentPick::Mode`]; p_B,
     /// the rack, is still sampled). (The first shipped run used the dual flow:
     /// `assets/cpu-equi-dual/taxposed.json`.)
     pub fn cpu_equi() -> Self {
@@ -317,6 +331,7 @@ impl ModelConfig {
             push_out: Some(PushOutConfig::wide()),
             anchor_flow: Some(false),
             anchor_spacing_m: Some(CPU_EQUI_ANCHOR_SPACING_M),
+            anchor_points_fewest: Some(192),
             action_latent: Some(LatentPick::Mode),
             ..Self::cpu_default()
         }
@@ -376,6 +391,7 @@ impl ModelConfig {
             anchor_flow: None,
             action_latent: None,
             anchor_spacing_m: None,
+            anchor_points_fewest: None,
             refine_crop: None,
             refiner: None,
         }
@@ -408,6 +424,7 @@ impl ModelConfig {
             anchor_flow: None,
             action_latent: None,
             anchor_spacing_m: None,
+            anchor_points_fewest: None,
             refine_crop: None,
             refiner: None,
         }
@@ -434,7 +451,8 @@ impl ModelConfig {
 
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
-    /// `anchor_flow`, `action_latent`, `anchor_spacing_m`, `refiner`), which change the loss, the Procrustes
+    /// `anchor_flow`, `action_latent`, `anchor_spacing_m`, `anchor_points_fewest`, `refiner`),
+    /// which change the loss, the Procrustes
     /// pairs or the inference pre- and post-processing and no tensor's shape or role. Used by
     /// `train --init` to fine-tune with another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
@@ -445,6 +463,7 @@ impl ModelConfig {
         recipe_free.anchor_flow = self.anchor_flow;
         recipe_free.action_latent = self.action_latent;
         recipe_free.anchor_spacing_m = self.anchor_spacing_m;
+        recipe_free.anchor_points_fewest = self.anchor_points_fewest;
         recipe_free.refiner.clone_from(&self.refiner);
         &recipe_free == self
     }
@@ -492,7 +511,10 @@ impl ModelConfig {
                 && (0.0..=180.0).contains(&c.max_angle_deg)
                 && c.dense_points >= 1
         });
-        let checks: [(bool, &str); 12] = [
+        let fewest_ok = self
+            .anchor_points_fewest
+            .is_none_or(|n| n >= self.k && n <= 4 * self.points_anchor);
+        let checks: [(bool, &str); 13] = [
             (self.points_action >= 2, "points_action must be at least 2"),
             (self.points_anchor >= 2, "points_anchor must be at least 2"),
             (self.width > 0, "width must be positive"),
@@ -519,6 +541,10 @@ impl ModelConfig {
             (
                 crop_ok,
                 "refine_crop needs a positive radius, a finite offset ≥ 0, an angle in [0°, 180°] and dense_points ≥ 1",
+            ),
+            (
+                fewest_ok,
+                "anchor_points_fewest must be between k and 4 · points_anchor",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

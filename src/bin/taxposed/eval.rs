@@ -65,6 +65,10 @@ pub struct EvalArgs {
     /// exactly `points_anchor` anchor points instead (same weights): the "(fixed N_B)" rows.
     #[arg(long)]
     pub with_fixed_anchor_points: bool,
+    /// Also evaluate each model that sets a floor on its spaced anchor (`anchor_points_fewest`)
+    /// with the default floor, the spacing alone (same weights): the "(spacing only)" rows.
+    #[arg(long)]
+    pub with_spacing_only: bool,
     /// A refinement network (`.bpk` of a `cpu-refine` configuration, its `.json` beside it)
     /// applied after the push by every `--model` with a latent, in place of the one its
     /// configuration names (if any).
@@ -149,10 +153,16 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             None
         };
+        let spacing_only = if args.with_spacing_only {
+            model.with_spacing_only()
+        } else {
+            None
+        };
         models.push(model);
         models.extend(action_mode);
         models.extend(sampled_action);
         models.extend(fixed_anchor);
+        models.extend(spacing_only);
         models.extend(uniform);
         models.extend(ablations);
         models.extend(unrefined);
