@@ -31,6 +31,19 @@ fn train_two_steps(config: &std::ffi::OsStr, out: &Path) -> std::path::PathBuf {
     out.join("taxposed.bpk")
 }
 
+/// `eval` arguments for one 1-rack scene, 2 samples, one thread, no progress lines.
+const ONE_SMALL_SCENE: [&str; 9] = [
+    "--racks",
+    "1",
+    "--episodes",
+    "1",
+    "--samples",
+    "2",
+    "--threads",
+    "1",
+    "--quiet",
+];
+
 fn tiny_weights(dir: &Path) -> std::path::PathBuf {
     train_two_steps("tiny".as_ref(), &dir.join("run"))
 }
@@ -157,17 +170,9 @@ fn eval_finds_the_shipped_weights_from_any_directory() {
     let report = tmp.path().join("eval.json");
     let o = Command::new(bin())
         .current_dir(tmp.path())
-        .args([
-            "eval",
-            "--racks",
-            "1",
-            "--episodes",
-            "1",
-            "--samples",
-            "2",
-            "--quiet",
-            "--report",
-        ])
+        .arg("eval")
+        .args(ONE_SMALL_SCENE)
+        .arg("--report")
         .arg(&report)
         .output()
         .unwrap();
@@ -262,20 +267,26 @@ fn models_of_one_variant_need_labels_and_get_them_in_their_rows() {
         "trained arbitrary",
         "--with-uniform-prior",
     ]);
+    assert_rows_start_with(
+        &o,
+        &[
+            "trained upright ",
+            "trained upright (uniform prior) ",
+            "trained arbitrary ",
+            "trained arbitrary (uniform prior) ",
+        ],
+    );
+}
+
+/// `o` succeeded and its table has exactly one row per prefix, in order, each starting with it.
+fn assert_rows_start_with(o: &std::process::Output, prefixes: &[&str]) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8_lossy(&o.stdout);
     let rows: Vec<&str> = table.lines().skip(2).collect();
-    assert_eq!(rows.len(), 4, "{table}");
-    assert!(rows[0].starts_with("trained upright "), "{table}");
-    assert!(
-        rows[1].starts_with("trained upright (uniform prior) "),
-        "{table}"
-    );
-    assert!(rows[2].starts_with("trained arbitrary "), "{table}");
-    assert!(
-        rows[3].starts_with("trained arbitrary (uniform prior) "),
-        "{table}"
-    );
+    assert_eq!(rows.len(), prefixes.len(), "{table}");
+    for (row, prefix) in rows.iter().zip(prefixes) {
+        assert!(row.starts_with(prefix), "{prefix}: {table}");
+    }
 }
 
 /// A tiny refiner (`refine_crop`, TAX-Pose) trained for two steps from a JSON configuration.
@@ -305,19 +316,9 @@ fn a_refiner_adds_its_stage_and_its_ablation_row_and_a_wrong_one_is_one_line() {
         .arg(&weights)
         .arg("--refiner")
         .arg(&refiner)
-        .args([
-            "--without-refinement",
-            "--racks",
-            "1",
-            "--episodes",
-            "1",
-            "--samples",
-            "2",
-            "--threads",
-            "1",
-            "--quiet",
-            "--report",
-        ])
+        .arg("--without-refinement")
+        .args(ONE_SMALL_SCENE)
+        .arg("--report")
         .arg(&report)
         .output()
         .unwrap();
@@ -371,35 +372,18 @@ fn a_floor_on_the_spaced_anchor_has_its_ablation_row_and_a_floor_below_k_is_one_
         Command::new(bin())
             .args(["eval", "--model"])
             .arg(model)
-            .args([
-                "--with-fixed-anchor-points",
-                "--with-spacing-only",
-                "--racks",
-                "1",
-                "--episodes",
-                "1",
-                "--samples",
-                "2",
-                "--threads",
-                "1",
-                "--quiet",
-            ])
+            .args(["--with-fixed-anchor-points", "--with-spacing-only"])
+            .args(ONE_SMALL_SCENE)
             .output()
             .unwrap()
     };
-    let o = eval(&with_floor(40));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let table = String::from_utf8_lossy(&o.stdout);
-    let rows: Vec<&str> = table.lines().skip(2).collect();
-    assert_eq!(rows.len(), 3, "{table}");
-    assert!(rows[0].starts_with("TAX-PoseD (learned prior) "), "{table}");
-    assert!(
-        rows[1].starts_with("TAX-PoseD (learned prior) (fixed N_B)"),
-        "{table}"
-    );
-    assert!(
-        rows[2].starts_with("TAX-PoseD (learned prior) (spacing only)"),
-        "{table}"
+    assert_rows_start_with(
+        &eval(&with_floor(40)),
+        &[
+            "TAX-PoseD (learned prior) ",
+            "TAX-PoseD (learned prior) (fixed N_B)",
+            "TAX-PoseD (learned prior) (spacing only)",
+        ],
     );
 
     // Without a floor (and without a spacing) neither ablation has a row.
