@@ -220,9 +220,10 @@ pub struct ModelConfig {
     /// unchanged.
     pub anchor_spacing_m: Option<f64>,
     /// Inference with [`Self::anchor_spacing_m`]: the fewest anchor points taken, however few
-    /// the spacing gives, so that an anchor smaller than the training scenes' (one rack) is seen
-    /// at `points_anchor` points, denser than the spacing, while a larger one (three racks) keeps
-    /// the spacing's density. `None`: `max(k, points_anchor / 4)`. Training is unchanged.
+    /// the spacing gives (between `k` and `4 · points_anchor`). `cpu-equi` sets `points_anchor`,
+    /// so that an anchor smaller than the training scenes' (one rack) is seen denser than the
+    /// spacing while a larger one (three racks) keeps the spacing's density. `None`:
+    /// `max(k, points_anchor / 4)`. Training is unchanged.
     pub anchor_points_fewest: Option<usize>,
     /// A refiner network ([`RefineCrop`]): trained on local crops around perturbed demo
     /// placements and applied to a first stage's placements. `None`: a first-stage network.
@@ -313,10 +314,11 @@ impl ModelConfig {
     /// the rack, is still sampled). (The first shipped run used the dual flow:
     /// `assets/cpu-equi-dual/taxposed.json`.)
     pub fn cpu_equi() -> Self {
+        let points_anchor = 192;
         Self {
             name: "cpu-equi".into(),
             points_action: 128,
-            points_anchor: 192,
+            points_anchor,
             width: 128,
             edge_channels: vec![32, 32, 32],
             k: 16,
@@ -331,7 +333,7 @@ impl ModelConfig {
             push_out: Some(PushOutConfig::wide()),
             anchor_flow: Some(false),
             anchor_spacing_m: Some(CPU_EQUI_ANCHOR_SPACING_M),
-            anchor_points_fewest: Some(192),
+            anchor_points_fewest: Some(points_anchor),
             action_latent: Some(LatentPick::Mode),
             ..Self::cpu_default()
         }
@@ -452,9 +454,8 @@ impl ModelConfig {
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
     /// `anchor_flow`, `action_latent`, `anchor_spacing_m`, `anchor_points_fewest`, `refiner`),
-    /// which change the loss, the Procrustes
-    /// pairs or the inference pre- and post-processing and no tensor's shape or role. Used by
-    /// `train --init` to fine-tune with another recipe.
+    /// which change the loss, the Procrustes pairs or the inference pre- and post-processing and
+    /// no tensor's shape or role. Used by `train --init` to fine-tune with another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
         let mut recipe_free = other.clone();
         recipe_free.name.clone_from(&self.name);
@@ -513,7 +514,7 @@ impl ModelConfig {
         });
         let fewest_ok = self
             .anchor_points_fewest
-            .is_none_or(|n| n >= self.k && n <= 4 * self.points_anchor);
+            .is_none_or(|n| n >= self.k && n <= self.anchor_points_range().1);
         let checks: [(bool, &str); 13] = [
             (self.points_action >= 2, "points_action must be at least 2"),
             (self.points_anchor >= 2, "points_anchor must be at least 2"),
