@@ -212,6 +212,10 @@ impl AnchorGrid {
                 })
                 .push(i as u32);
         }
+        // Cells in lexicographic order of their keys, the order `within` visits a block in:
+        // then ascending point indices are the visiting order of any query (what the
+        // neighbour lists of `contacts` rely on). The queries do not depend on the layout.
+        order.sort_unstable();
         let mut cells = Vec::with_capacity(order.len());
         let mut points = Vec::with_capacity(anchor_m.len());
         for k in order {
@@ -256,6 +260,8 @@ impl AnchorGrid {
 
     /// Calls `f(d, q)` for every anchor point q closer than the clearance to `p` (distance d),
     /// in input order per cell. Returns a lower bound on p's distance to every anchor point.
+    /// The plain 27-cell scan: the tests' reference for the neighbour lists of `contacts`.
+    #[cfg(test)]
     fn within(&self, p: &Point3<f64>, mut f: impl FnMut(f64, &Point3<f64>)) -> f64 {
         let mut nearest = block_cover(self.cell_m, p);
         let (x, y, z) = Self::key(self.cell_m, p);
@@ -282,6 +288,45 @@ impl AnchorGrid {
         }
         nearest
     }
+
+    /// Appends to `out` the index (into `points`) of every anchor point closer than `radius_m`
+    /// to `p`, ascending: the order a 27-cell scan of the points within the clearance visits
+    /// them in (cells lexicographically, then input order).
+    fn gather(&self, p: &Point3<f64>, radius_m: f64, out: &mut Vec<u32>) {
+        let reach = (radius_m / self.cell_m).ceil().max(1.0) as i64;
+        let (x, y, z) = Self::key(self.cell_m, p);
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                for dz in -reach..=reach {
+                    let k = (
+                        x.saturating_add(dx),
+                        y.saturating_add(dy),
+                        z.saturating_add(dz),
+                    );
+                    let Some((start, end)) = self.cells.get(k) else {
+                        continue;
+                    };
+                    for (i, q) in (start..end).zip(&self.points[start as usize..end as usize]) {
+                        if (p - q).norm() < radius_m {
+                            out.push(i);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// How far (in clearances) beyond the clearance a placed point's neighbour list reaches: the
+/// list stays complete until the cloud has moved this far from where it was gathered.
+const NEAR_REACH: f64 = 0.5;
+
+/// A placed point's neighbour list: the anchor points within `c · (1 + NEAR_REACH)` of it at
+/// the offset `at`, as indices into the grid's points, ascending.
+#[derive(Clone, Default)]
+struct Near {
+    at: Option<Vector3<f64>>,
+    list: Vec<u32>,
 }
 
 /// Per placed point: a lower bound on its distance to the anchor cloud, valid at the offset it
@@ -300,19 +345,24 @@ const BOUND_SLACK_M: f64 = 1e-9;
 /// push direction `Σ w u / Σ w` (w = c − d) over the pairs closer than c (length ≤ 1), and the
 /// largest shortfall `c − d`.
 ///
-/// `bounds` (one per placed point) skip the points that cannot be within c; the sums visit the
-/// remaining pairs in the same order as a full pass, so the result is bit-identical to one.
+/// `bounds` (one per placed point) skip the points that cannot be within c, and `nears` (one
+/// per placed point) hold each remaining point's neighbour list, gathered again once the cloud
+/// has moved `c · NEAR_REACH` from where it was gathered. The sums visit the remaining pairs in
+/// the same order as a full 27-cell scan of each point, with the same arithmetic, so the
+/// result is bit-identical to one.
 fn contacts(
     grid: &AnchorGrid,
     placed: &[Point3<f64>],
     bounds: &mut [Bound],
+    nears: &mut [Near],
     offset: &Vector3<f64>,
     c: f64,
 ) -> (f64, Vector3<f64>, f64) {
+    let reach_m = c * NEAR_REACH;
     let mut min_d = c;
     let mut dir = Vector3::zeros();
     let mut total_w = 0.0;
-    for (p, bound) in placed.iter().zip(bounds.iter_mut()) {
+    for ((p, bound), near) in placed.iter().zip(bounds.iter_mut()).zip(nears.iter_mut()) {
         if bound.free_m - (offset - bound.at).norm() >= c + BOUND_SLACK_M {
             continue;
         }
@@ -320,15 +370,36 @@ fn contacts(
         bound.at = *offset;
         if !grid.coarse_near(&p) {
             bound.free_m = block_cover(grid.cell_m * COARSE, &p);
+            near.at = None;
             continue;
         }
-        bound.free_m = grid.within(&p, |d, q| {
-            min_d = min_d.min(d);
-            if d > 1e-12 {
-                dir += (p - q) * ((c - d) / d);
-                total_w += c - d;
+        // Moved since the list was gathered; a list more than the reach behind is gathered
+        // again (the slack keeps the triangle inequality safe in floating point).
+        let moved_m = near.at.map(|at| (offset - at).norm());
+        let moved_m = match moved_m.filter(|&m| m <= reach_m - BOUND_SLACK_M) {
+            Some(m) => m,
+            None => {
+                near.list.clear();
+                grid.gather(&p, c + reach_m, &mut near.list);
+                near.at = Some(*offset);
+                0.0
             }
-        });
+        };
+        // Every point left out of the list is at least this far now.
+        let mut nearest = c + reach_m - moved_m - BOUND_SLACK_M;
+        for &i in &near.list {
+            let q = &grid.points[i as usize];
+            let d = (p - q).norm();
+            nearest = nearest.min(d);
+            if d < c {
+                min_d = min_d.min(d);
+                if d > 1e-12 {
+                    dir += (p - q) * ((c - d) / d);
+                    total_w += c - d;
+                }
+            }
+        }
+        bound.free_m = nearest.max(0.0);
     }
     if total_w > 0.0 {
         dir /= total_w;
@@ -422,7 +493,8 @@ pub fn push_out_in(
         };
         placed.len()
     ];
-    let (d0, mut dir, mut shortfall) = contacts(grid, &placed, &mut bounds, &offset, c);
+    let mut nears = vec![Near::default(); placed.len()];
+    let (d0, mut dir, mut shortfall) = contacts(grid, &placed, &mut bounds, &mut nears, &offset, c);
     let mut d_now = d0;
     let mut iterations = 0;
     while iterations < config.iterations && shortfall > 0.0 {
@@ -431,7 +503,7 @@ pub fn push_out_in(
         }
         offset += dir * shortfall.min(config.max_step_m);
         iterations += 1;
-        (d_now, dir, shortfall) = contacts(grid, &placed, &mut bounds, &offset, c);
+        (d_now, dir, shortfall) = contacts(grid, &placed, &mut bounds, &mut nears, &offset, c);
     }
     PushOut {
         before: *placed_from_observed,
