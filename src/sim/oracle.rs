@@ -424,7 +424,6 @@ impl Oracle {
             };
             return (outcome, None);
         }
-        let threaded_start = self.threaded(&pose);
         let end = self.simulate(&pose);
         let on_rack = end.rack.is_some();
         let touching = end.rack.map(|r| self.rack_names[r].clone());
@@ -434,7 +433,8 @@ impl Oracle {
             } else {
                 None
             }
-        } else if !threaded_start && self.near_peg(&pose) {
+        } else if !self.threaded(&pose) && self.near_peg(&pose) {
+            // Whether the mug started threaded matters only here, so only here is it asked.
             Some(Failure::MissedPeg)
         } else {
             Some(Failure::Fell)
