@@ -219,12 +219,25 @@ impl Predictor {
     pub fn load(weights: &Path) -> Result<Predictor, ModelError> {
         let config = load_config(weights)?;
         let device = inference_device();
-        let model = load_network(&config, weights, &device)?;
         let bpk = sibling(weights, "bpk");
-        let bytes = std::fs::read(&bpk).map_err(|source| ModelError::Io {
-            path: bpk.clone(),
-            source,
-        })?;
+        // The file's hash (for the report) on a second thread while the network loads.
+        let (model, sha256) = std::thread::scope(|scope| {
+            let hash = scope.spawn(|| {
+                std::fs::read(&bpk)
+                    .map(|bytes| hex(&Sha256::digest(&bytes)))
+                    .map_err(|source| ModelError::Io {
+                        path: bpk.clone(),
+                        source,
+                    })
+            });
+            let model = load_network(&config, weights, &device);
+            let sha256 = hash
+                .join()
+                .unwrap_or_else(|payload| std::panic::resume_unwind(payload));
+            (model, sha256)
+        });
+        let model = model?;
+        let sha256 = sha256?;
         let refiner = match &config.refiner {
             Some(rel) => {
                 let path = bpk.parent().unwrap_or(Path::new(".")).join(rel);
@@ -243,7 +256,7 @@ impl Predictor {
             model: model.valid(),
             config,
             device,
-            weights_sha256: Some(hex(&Sha256::digest(&bytes))),
+            weights_sha256: Some(sha256),
             refiner,
         })
     }
