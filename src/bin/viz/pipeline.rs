@@ -11,6 +11,7 @@ use crossbeam::channel::bounded;
 use std::time::Instant;
 use taxposed::episode::Episode;
 use taxposed::infer::Prediction;
+use taxposed::sim::{Oracle, SimError};
 use taxposed::viz::report::{EpisodeReport, InputError, Timing};
 use taxposed::viz::sweep::{LatentSweep, SweepAnalysis, SweepVerdicts};
 use taxposed::viz::{log_episode, EpisodeAnalysis, LayoutSpec, Recording, Verdict};
@@ -21,7 +22,11 @@ pub struct Predicted {
     pub prediction: Prediction,
     /// The oracle's verdict per sample (`None` where it could not judge).
     pub verdicts: Vec<Option<Verdict>>,
-    /// Oracle wall time, ms.
+    /// The episode's oracle, where the model stage built it beside the model (`judge` builds
+    /// it otherwise); `None` inside where the episode has no meshes to judge with.
+    pub oracle: Option<Option<Result<Oracle, SimError>>>,
+    /// Oracle wall time, ms: the checks, and building the oracle where the model stage did
+    /// not.
     pub oracle_ms: f64,
     /// The latent sweep's placements (`--sweep`), decoded by the model stage.
     pub sweep: Option<LatentSweep>,

@@ -7,6 +7,7 @@ use std::time::Instant;
 use taxposed::episode::{read_episode, read_ply_pair, Episode, ReadOptions};
 use taxposed::infer::Predictor;
 use taxposed::refine::Refiner;
+use taxposed::sim::SimError;
 use taxposed::viz::judge::{episode_oracle, judge_samples};
 use taxposed::viz::report::ModelInfo;
 use taxposed::viz::sweep::{decode_sweep, judge_sweep, SweepMode, SweepVerdicts};
@@ -58,6 +59,35 @@ impl RealStages {
         })
     }
 
+    /// The model's prediction (and the latent sweep's decodes) for one episode, unjudged.
+    fn run_model(&self, episode: &Episode) -> Result<Predicted> {
+        let mut prediction = self
+            .predictor
+            .predict(&episode.observation, self.samples, self.seed)
+            .context("model")?;
+        // The TAX-Pose baseline has no q(z|Y): its recording simply has no posterior view data.
+        let has_latent = self.predictor.config().variant.has_latent();
+        if let Some(demo) = episode.demo.as_ref().filter(|_| has_latent) {
+            prediction.posterior =
+                Some(self.predictor.posterior(demo).context("posterior q(z|Y)")?);
+        }
+        let sweep = match self.sweep {
+            Some(mode) => Some(
+                decode_sweep(&self.predictor, &episode.observation, &prediction, mode)
+                    .context("latent sweep")?,
+            ),
+            None => None,
+        };
+        Ok(Predicted {
+            prediction,
+            verdicts: Vec::new(),
+            oracle: None,
+            oracle_ms: 0.0,
+            sweep,
+            sweep_verdicts: SweepVerdicts::default(),
+        })
+    }
+
     /// The report's `model` block.
     pub fn model_info(&self) -> ModelInfo {
         ModelInfo {
@@ -86,35 +116,29 @@ impl Stages for RealStages {
     }
 
     fn predict(&self, episode: &Episode) -> Result<Predicted> {
-        let mut prediction = self
-            .predictor
-            .predict(&episode.observation, self.samples, self.seed)
-            .context("model")?;
-        // The TAX-Pose baseline has no q(z|Y): its recording simply has no posterior view data.
-        let has_latent = self.predictor.config().variant.has_latent();
-        if let Some(demo) = episode.demo.as_ref().filter(|_| has_latent) {
-            prediction.posterior =
-                Some(self.predictor.posterior(demo).context("posterior q(z|Y)")?);
-        }
-        let sweep = match self.sweep {
-            Some(mode) => Some(
-                decode_sweep(&self.predictor, &episode.observation, &prediction, mode)
-                    .context("latent sweep")?,
-            ),
-            None => None,
-        };
-        Ok(Predicted {
-            prediction,
-            verdicts: Vec::new(),
-            oracle_ms: 0.0,
-            sweep,
-            sweep_verdicts: SweepVerdicts::default(),
-        })
+        // The oracle needs only the meshes: it is built on a second thread while the model
+        // runs (the decoder leaves a core mostly idle).
+        let (predicted, oracle) = std::thread::scope(|scope| {
+            let oracle = scope.spawn(|| episode_oracle(episode));
+            let predicted = self.run_model(episode);
+            // A panic inside the physics library leaves this episode unjudged, not the run.
+            let oracle = oracle.join().unwrap_or_else(|_| {
+                Some(Err(SimError::Mesh("building the oracle panicked".into())))
+            });
+            (predicted, oracle)
+        });
+        let mut predicted = predicted?;
+        predicted.oracle = Some(oracle);
+        Ok(predicted)
     }
 
     fn judge(&self, episode: &Episode, predicted: &mut Predicted) {
         let t = Instant::now();
-        predicted.verdicts = match episode_oracle(episode) {
+        let oracle = predicted
+            .oracle
+            .take()
+            .unwrap_or_else(|| episode_oracle(episode));
+        predicted.verdicts = match oracle {
             None => Vec::new(),
             Some(Ok(oracle)) => {
                 if let Some(sweep) = &predicted.sweep {
