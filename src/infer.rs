@@ -21,6 +21,7 @@ use burn::tensor::activation::softmax;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -210,6 +211,53 @@ pub(crate) fn arg_max(p: &[f32]) -> Option<usize> {
 
 fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
+}
+
+/// The decoder's outputs for some rows, on the host, row-major (`[B, …]` flattened).
+struct HostDecoded {
+    /// `[B, N, 3]` action flows.
+    flows_a: Vec<f32>,
+    /// `[B, M, 3]` anchor flows.
+    flows_b: Vec<f32>,
+    /// `[B, N]` action weights.
+    w_a: Vec<f32>,
+    /// `[B, M]` anchor weights.
+    w_b: Vec<f32>,
+    /// `[B, 3, 3]` rotations (centred frame).
+    rot: Vec<f32>,
+    /// `[B, 3]` translations (centred frame), metres.
+    tr: Vec<f32>,
+    /// `[B, 1, 3]` p_A (centred frame), metres.
+    lat_a: Vec<f32>,
+    /// `[B, 1, 3]` p_B (centred frame), metres.
+    lat_b: Vec<f32>,
+}
+
+impl HostDecoded {
+    /// The parts' rows one after the other, in order.
+    fn concat(parts: Vec<HostDecoded>) -> HostDecoded {
+        let mut all = HostDecoded {
+            flows_a: Vec::new(),
+            flows_b: Vec::new(),
+            w_a: Vec::new(),
+            w_b: Vec::new(),
+            rot: Vec::new(),
+            tr: Vec::new(),
+            lat_a: Vec::new(),
+            lat_b: Vec::new(),
+        };
+        for p in parts {
+            all.flows_a.extend(p.flows_a);
+            all.flows_b.extend(p.flows_b);
+            all.w_a.extend(p.w_a);
+            all.w_b.extend(p.w_b);
+            all.rot.extend(p.rot);
+            all.tr.extend(p.tr);
+            all.lat_a.extend(p.lat_a);
+            all.lat_b.extend(p.lat_b);
+        }
+        all
+    }
 }
 
 impl Predictor {
@@ -484,29 +532,23 @@ impl Predictor {
             Some(p) => distinct(p),
             None => (vec![0; samples_k], Vec::new()),
         };
-        let draws = picks.map(|p| {
-            let (ia, ib): (Vec<usize>, Vec<usize>) = firsts.iter().map(|&k| p[k]).unzip();
-            (one_hot(ia, n, &self.device), one_hot(ib, m, &self.device))
-        });
-        let batch = if draws.is_some() { firsts.len() } else { 1 };
-        let action = prep.action.clone().repeat_dim(0, batch);
-        let anchor = prep.anchor.clone().repeat_dim(0, batch);
+        let indices: Option<(Vec<usize>, Vec<usize>)> =
+            picks.map(|p| firsts.iter().map(|&k| p[k]).unzip());
+        let batch = if indices.is_some() { firsts.len() } else { 1 };
         // With p_A at the mode every row's action input is the same: embed it once.
         let shared_action = action_mode && action_argmax.is_some();
-        let decoded = self.model.decode_rows(
-            action,
-            anchor,
-            draws.as_ref().map(|(a, b)| (a, b)),
-            [shared_action, false],
-        );
-        let flows_a = to_host(decoded.output.flow_action);
-        let flows_b = to_host(decoded.output.flow_anchor);
-        let w_a = to_host(decoded.output.weights_action);
-        let w_b = to_host(decoded.output.weights_anchor);
-        let rot = to_host(decoded.transform.rotation);
-        let tr = to_host(decoded.transform.translation);
-        let lat_a = to_host(decoded.latent_action);
-        let lat_b = to_host(decoded.latent_anchor);
+        let host = self.decode_split(&prep, indices.as_ref(), batch, shared_action);
+        let HostDecoded {
+            flows_a,
+            flows_b,
+            w_a,
+            w_b,
+            rot,
+            tr,
+            lat_a,
+            lat_b,
+        } = host;
+        let draw_index = |r: usize| indices.as_ref().map(|(ia, ib)| (ia[r], ib[r]));
 
         let c = prep.offset_m;
         let dist = |pts: &[Point3<f32>], p: &Point3<f32>| -> Vec<f32> {
@@ -544,8 +586,8 @@ impl Predictor {
                     })
                     .collect()
             };
-            let (action_index, anchor_index) = match &draws {
-                Some((za, zb)) => (Some(za.index[r]), Some(zb.index[r])),
+            let (action_index, anchor_index) = match draw_index(r) {
+                Some((i, j)) => (Some(i), Some(j)),
                 None => (None, None),
             };
             let (distance_action_m, distance_anchor_m) = match (action_index, anchor_index) {
@@ -588,6 +630,72 @@ impl Predictor {
                 decode_ms,
             },
         })
+    }
+
+    /// The decoder over `batch` rows of the prepared clouds (row r conditioned on the draw
+    /// `(ia[r], ib[r])`, or no draw for TAX-Pose), read back to the host. The rows are split
+    /// into one contiguous part per thread, decoded side by side: every row is computed on its
+    /// own (per-row attention and norms, per-element matrix products), so the result is the
+    /// same as one batch, bit for bit (tested).
+    fn decode_split(
+        &self,
+        prep: &Prepared,
+        indices: Option<&(Vec<usize>, Vec<usize>)>,
+        batch: usize,
+        shared_action: bool,
+    ) -> HostDecoded {
+        // One part per thread of the pool (`RAYON_NUM_THREADS`), so a run held to one core
+        // stays on one.
+        let parts = rayon::current_num_threads().clamp(1, batch.max(1));
+        let per = batch.div_ceil(parts).max(1);
+        let ranges: Vec<std::ops::Range<usize>> = (0..batch)
+            .step_by(per)
+            .map(|start| start..(start + per).min(batch))
+            .collect();
+        if ranges.len() <= 1 {
+            return self.decode_rows_host(prep, indices, 0..batch, shared_action);
+        }
+        let decoded: Vec<HostDecoded> = ranges
+            .into_par_iter()
+            .map(|rows| self.decode_rows_host(prep, indices, rows, shared_action))
+            .collect();
+        HostDecoded::concat(decoded)
+    }
+
+    /// [`Predictor::decode_split`]'s rows `rows`, in one batch on this thread.
+    fn decode_rows_host(
+        &self,
+        prep: &Prepared,
+        indices: Option<&(Vec<usize>, Vec<usize>)>,
+        rows: std::ops::Range<usize>,
+        shared_action: bool,
+    ) -> HostDecoded {
+        let (n, m) = (self.config.points_action, prep.anchor_m.len());
+        let draws = indices.map(|(ia, ib)| {
+            (
+                one_hot(ia[rows.clone()].to_vec(), n, &self.device),
+                one_hot(ib[rows.clone()].to_vec(), m, &self.device),
+            )
+        });
+        let batch = rows.len();
+        let action = prep.action.clone().repeat_dim(0, batch);
+        let anchor = prep.anchor.clone().repeat_dim(0, batch);
+        let decoded = self.model.decode_rows(
+            action,
+            anchor,
+            draws.as_ref().map(|(a, b)| (a, b)),
+            [shared_action, false],
+        );
+        HostDecoded {
+            flows_a: to_host(decoded.output.flow_action),
+            flows_b: to_host(decoded.output.flow_anchor),
+            w_a: to_host(decoded.output.weights_action),
+            w_b: to_host(decoded.output.weights_anchor),
+            rot: to_host(decoded.transform.rotation),
+            tr: to_host(decoded.transform.translation),
+            lat_a: to_host(decoded.latent_action),
+            lat_b: to_host(decoded.latent_anchor),
+        }
     }
 
     /// The cross-pose decoded from each chosen latent `(i, j)` (p_A = action point i, p_B =

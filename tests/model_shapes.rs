@@ -366,3 +366,43 @@ fn the_anchor_is_seen_at_one_density_whatever_the_number_of_racks() {
     assert!((150.0..240.0).contains(&two), "{counts:?}");
     assert!(one < floor as f64 && three > floor as f64, "{counts:?}");
 }
+
+#[test]
+fn decoding_split_over_threads_gives_one_batchs_samples_bit_for_bit() {
+    // The decoder's rows are decoded in one part per pool thread; each row is computed on its
+    // own, so 1, 2 or 3 threads give the same samples exactly (K = 16 over 9+ distinct draws).
+    let obs = model_support::observation(7, 300, 400);
+    for config in [
+        ModelConfig::tiny(),
+        ModelConfig::tiny_equi(),
+        ModelConfig::cpu_equi(),
+    ] {
+        let p = Predictor::from_config(&config, 5);
+        let in_pool = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| p.predict(&obs, 16, 21).unwrap())
+        };
+        let one = in_pool(1);
+        let rows = {
+            let mut d: Vec<_> = one.samples.iter().map(|s| s.anchor_index).collect();
+            d.sort_unstable();
+            d.dedup();
+            d.len()
+        };
+        assert!(rows >= 3, "{}: only {rows} distinct draws", config.name);
+        for threads in [2, 3] {
+            let split = in_pool(threads);
+            for (k, (a, b)) in one.samples.iter().zip(&split.samples).enumerate() {
+                let what = format!("{}, {threads} threads, sample {k}", config.name);
+                assert_eq!(a.transform, b.transform, "{what}");
+                assert_eq!(a.flow_action_m, b.flow_action_m, "{what}");
+                assert_eq!(a.flow_anchor_m, b.flow_anchor_m, "{what}");
+                assert_eq!(a.weights_anchor, b.weights_anchor, "{what}");
+                assert_eq!(a.latent_anchor_m, b.latent_anchor_m, "{what}");
+            }
+        }
+    }
+}
