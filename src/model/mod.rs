@@ -10,6 +10,7 @@ pub mod dgcnn;
 pub mod distance;
 pub mod encoder;
 pub mod error;
+pub mod fast_exp;
 pub mod gumbel;
 pub mod init;
 pub mod knn;

@@ -18,6 +18,8 @@ use burn::prelude::*;
 use burn::tensor::activation::softmax;
 use rayon::prelude::*;
 
+use super::fast_exp::exp_f32;
+
 /// Softmax over the last dimension of `x` (any shape `[.., L]`).
 pub fn softmax_last<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     fused(&x).unwrap_or_else(|| softmax(x, D - 1))
@@ -26,6 +28,12 @@ pub fn softmax_last<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 /// Whether `x` is a Flex tensor tracked by autodiff (without checkpointing).
 pub fn is_autodiff_flex<const D: usize>(x: &Tensor<D>) -> bool {
     x.clone().try_into_primitive::<Autodiff<Flex>>().is_ok()
+}
+
+/// Whether `x` is a Flex tensor, with or without autodiff (where [`softmax_last`] runs its
+/// kernel).
+pub fn is_flex<const D: usize>(x: &Tensor<D>) -> bool {
+    is_autodiff_flex(x) || x.clone().try_into_primitive::<Flex>().is_ok()
 }
 
 /// Rows per parallel task (a row is well under a microsecond).
@@ -69,11 +77,11 @@ fn forward(x: &FlexTensor, row: usize) -> FlexTensor {
         .with_min_len(ROWS_PER_TASK)
         .for_each(|(o, r)| {
             let max = r.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut sum = 0.0f32;
+            // The exponentials in a loop of their own (it vectorises), then their sum in order.
             for (oi, &xi) in o.iter_mut().zip(r) {
-                *oi = (xi - max).exp();
-                sum += *oi;
+                *oi = exp_f32(xi - max);
             }
+            let sum: f32 = o.iter().sum();
             let inv = 1.0 / sum;
             o.iter_mut().for_each(|v| *v *= inv);
         });

@@ -4,7 +4,7 @@
 //! The decoder's cross-attention weights, averaged over heads, are the soft correspondence.
 
 use super::layers::RefLayerNorm;
-use super::softmax_rows::{is_autodiff_flex, softmax_last};
+use super::softmax_rows::{is_flex, softmax_last};
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
@@ -57,9 +57,10 @@ impl Attention {
         let q = self.split(self.query.forward(query));
         let k = self.split(self.key.forward(context.clone()));
         let v = self.split(self.value.forward(context));
-        // Under autodiff on Flex, burn's `attention` falls back to composed ops anyway; the
-        // fused softmax ([`softmax_last`]) saves most of its passes, forward and backward.
-        let (ctx, avg) = if weights || is_autodiff_flex(&q) {
+        // On Flex the scores go through the fused softmax ([`softmax_last`]): under autodiff
+        // burn's `attention` falls back to composed ops anyway, and without it burn's kernel
+        // calls libm's exp per score (a tenth of the inference time), where ours vectorises.
+        let (ctx, avg) = if weights || is_flex(&q) {
             let dh = (w / self.heads) as f64;
             let scores = q.matmul(k.swap_dims(2, 3)).div_scalar(dh.sqrt());
             let att = softmax_last(scores);
@@ -160,5 +161,31 @@ impl CrossTransformer {
         x = x + cross;
         x = x.clone() + self.dec_ff.forward(self.dec_norm_ff.forward(x));
         (self.dec_norm_out.forward(x), att)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::test_tensors::{max_abs_diff, normal};
+
+    #[test]
+    fn the_fused_softmax_path_matches_burns_attention_kernel() {
+        // The inference path on Flex (scores, the fused softmax, values) against burn's own
+        // attention op on the same projections, at the decoder's sizes.
+        let device = Device::flex();
+        let att = Attention::new(32, 4, &device);
+        let query = normal([3, 20, 32], 0.0, 1.0, 1, &device);
+        let context = normal([3, 27, 32], 0.0, 1.0, 2, &device);
+        let (ours, _) = att.forward(query.clone(), context.clone(), false);
+        let q = att.split(att.query.forward(query));
+        let k = att.split(att.key.forward(context.clone()));
+        let v = att.split(att.value.forward(context));
+        let ctx = attention(q, k, v, None, None, AttentionModuleOptions::default())
+            .swap_dims(1, 2)
+            .reshape([3, 20, 32]);
+        let reference = att.output.forward(ctx);
+        let diff = max_abs_diff(ours, reference);
+        assert!(diff < 1e-5, "{diff}");
     }
 }
