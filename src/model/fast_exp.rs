@@ -5,7 +5,7 @@
 //! the inference time.
 
 /// Below this, e^x is clamped to e^LOWEST (the smallest normal f32, 1.2e-38).
-const LOWEST: f32 = -87.336_544;
+const LOWEST: f32 = -87.336_54;
 /// Above this, e^x is clamped to e^HIGHEST (2^127 is the largest power the bits can hold).
 const HIGHEST: f32 = 88.0;
 
@@ -28,7 +28,7 @@ pub fn exp_f32(x: f32) -> f32 {
     p = p * r + 8.333_452e-3;
     p = p * r + 4.166_579_6e-2;
     p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
+    p = p * r + 0.5;
     let e_r = p * r * r + r + 1.0;
     // n ∈ [−126, 127] after the clamp, so n + 127 is a normal exponent.
     let two_n = f32::from_bits(((n as i32 + 127) as u32) << 23);
