@@ -510,7 +510,7 @@ impl Predictor {
         // The K hard Gumbel draws of (p_A, p_B), as indices: `gumbel_hard`'s picks, without
         // its gradient tensors.
         let picks: Option<Vec<(usize, usize)>> = prior.map(|(la, lb)| {
-            let (la, lb) = (to_host(la), to_host(lb));
+            let (la, lb) = (self.tempered(to_host(la)), self.tempered(to_host(lb)));
             // The noise is drawn either way, so p_B's draws do not depend on how p_A is picked.
             let noise_a = gumbel_noise(&mut rng, samples_k * n);
             let noise_b = gumbel_noise(&mut rng, samples_k * m);
@@ -630,6 +630,15 @@ impl Predictor {
                 decode_ms,
             },
         })
+    }
+
+    /// Prior logits as the draws use them: divided by `prior_temperature` where it is set.
+    fn tempered(&self, mut logits: Vec<f32>) -> Vec<f32> {
+        if let Some(t) = self.config.prior_temperature {
+            let t = t as f32;
+            logits.iter_mut().for_each(|l| *l /= t);
+        }
+        logits
     }
 
     /// The decoder over `batch` rows of the prepared clouds (row r conditioned on the draw

@@ -399,3 +399,45 @@ fn a_floor_on_the_spaced_anchor_has_its_ablation_row_and_a_floor_below_k_is_one_
     assert!(err.contains("anchor_points_fewest"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn a_tempered_prior_has_its_ablation_row_and_a_temperature_of_zero_is_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let with_temperature = |name: &str, t: f64| -> std::path::PathBuf {
+        let mut config: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
+                .unwrap();
+        config["prior_temperature"] = t.into();
+        let dir = tmp.path().join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(&weights, dir.join("taxposed.bpk")).unwrap();
+        std::fs::write(dir.join("taxposed.json"), config.to_string()).unwrap();
+        dir.join("taxposed.bpk")
+    };
+    let eval = |model: &Path| {
+        Command::new(bin())
+            .args(["eval", "--model"])
+            .arg(model)
+            .arg("--with-untempered-prior")
+            .args(ONE_SMALL_SCENE)
+            .output()
+            .unwrap()
+    };
+    assert_rows_start_with(
+        &eval(&with_temperature("warm", 2.0)),
+        &[
+            "TAX-PoseD (learned prior) ",
+            "TAX-PoseD (learned prior) (untempered prior)",
+        ],
+    );
+    // Without a temperature there is no ablation row.
+    assert_rows_start_with(&eval(&weights), &["TAX-PoseD (learned prior) "]);
+
+    let o = eval(&with_temperature("frozen", 0.0));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("prior_temperature"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -406,3 +406,55 @@ fn decoding_split_over_threads_gives_one_batchs_samples_bit_for_bit() {
         }
     }
 }
+
+#[test]
+fn a_prior_temperature_changes_the_draws_and_not_the_reported_prior() {
+    // The shipped weights on a 3-rack scene: a peaked prior, so the temperature matters.
+    let shipped = Predictor::load(&Predictor::default_weights()).unwrap();
+    let episode = taxposed::sim::episode_for(3, 7100, taxposed::sim::Split::Test).unwrap();
+    let at = |t: Option<f64>| {
+        let config = ModelConfig {
+            prior_temperature: t,
+            ..shipped.config().clone()
+        };
+        Predictor::from_network(shipped.network().clone(), config)
+            .predict(&episode.observation, 40, 3)
+            .unwrap()
+    };
+    let draws = |p: &taxposed::infer::Prediction| -> Vec<_> {
+        p.samples
+            .iter()
+            .map(|s| (s.action_index, s.anchor_index))
+            .collect()
+    };
+    let (none, one, warm) = (at(None), at(Some(1.0)), at(Some(50.0)));
+    // τ = 1 is the learned prior as it is: the same draws as no temperature.
+    assert_eq!(draws(&none), draws(&one));
+    // A high temperature draws nearly uniformly with the same noise: other latents, and more
+    // distinct ones.
+    assert_ne!(draws(&none), draws(&warm));
+    let distinct = |p: &taxposed::infer::Prediction| {
+        let mut d: Vec<_> = p.samples.iter().map(|s| s.anchor_index).collect();
+        d.sort_unstable();
+        d.dedup();
+        d.len()
+    };
+    assert!(
+        distinct(&warm) > distinct(&none),
+        "{} vs {}",
+        distinct(&warm),
+        distinct(&none)
+    );
+    // The reported p(z|X) is the learned one either way.
+    assert_eq!(none.prior_anchor, warm.prior_anchor);
+    assert_eq!(none.prior_action, warm.prior_action);
+    // Out of range, by name.
+    for bad in [0.0, -1.0, f64::NAN, 101.0] {
+        let config = ModelConfig {
+            prior_temperature: Some(bad),
+            ..shipped.config().clone()
+        };
+        let e = config.validate().unwrap_err();
+        assert!(e.contains("prior_temperature"), "{bad}: {e}");
+    }
+}

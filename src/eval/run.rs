@@ -228,6 +228,16 @@ impl EvalModel {
         Some(self.same_network_with("spacing only", config))
     }
 
+    /// For a model that draws from a tempered prior (`prior_temperature`): the same weights
+    /// drawing from the learned prior as it is (its "(untempered prior)" ablation row); `None` otherwise.
+    pub fn with_untempered_prior(&self) -> Option<Self> {
+        let config = self.predictor.config();
+        config.prior_temperature?;
+        let mut config = config.clone();
+        config.prior_temperature = None;
+        Some(self.same_network_with("untempered prior", config))
+    }
+
     /// The same network and weights under another inference `config`, labelled
     /// `"{label} ({suffix})"`: an ablation row.
     fn same_network_with(&self, suffix: &str, config: ModelConfig) -> Self {

@@ -225,6 +225,12 @@ pub struct ModelConfig {
     /// spacing while a larger one (three racks) keeps the spacing's density. `None`:
     /// `max(k, points_anchor / 4)`. Training is unchanged.
     pub anchor_points_fewest: Option<usize>,
+    /// Inference: the latents are drawn from p(z|X)^(1/τ), renormalised (the logits divided
+    /// by τ before the Gumbel argmax), where τ is this value (in (0, 100]). τ > 1 flattens the
+    /// prior, so that a rack it gives little mass still gets samples. `None`: τ = 1, the learned
+    /// prior as it is (the paper). The reported and logged p(z|X) is always the learned one.
+    /// Training is unchanged.
+    pub prior_temperature: Option<f64>,
     /// A refiner network ([`RefineCrop`]): trained on local crops around perturbed demo
     /// placements and applied to a first stage's placements. `None`: a first-stage network.
     pub refine_crop: Option<RefineCrop>,
@@ -297,6 +303,7 @@ impl ModelConfig {
             action_latent: None,
             anchor_spacing_m: None,
             anchor_points_fewest: None,
+            prior_temperature: None,
             refine_crop: None,
             refiner: None,
         }
@@ -334,6 +341,7 @@ impl ModelConfig {
             anchor_flow: Some(false),
             anchor_spacing_m: Some(CPU_EQUI_ANCHOR_SPACING_M),
             anchor_points_fewest: Some(points_anchor),
+            prior_temperature: None,
             action_latent: Some(LatentPick::Mode),
             ..Self::cpu_default()
         }
@@ -394,6 +402,7 @@ impl ModelConfig {
             action_latent: None,
             anchor_spacing_m: None,
             anchor_points_fewest: None,
+            prior_temperature: None,
             refine_crop: None,
             refiner: None,
         }
@@ -427,6 +436,7 @@ impl ModelConfig {
             action_latent: None,
             anchor_spacing_m: None,
             anchor_points_fewest: None,
+            prior_temperature: None,
             refine_crop: None,
             refiner: None,
         }
@@ -453,9 +463,9 @@ impl ModelConfig {
 
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
-    /// `anchor_flow`, `action_latent`, `anchor_spacing_m`, `anchor_points_fewest`, `refiner`),
-    /// which change the loss, the Procrustes pairs or the inference pre- and post-processing and
-    /// no tensor's shape or role. Used by `train --init` to fine-tune with another recipe.
+    /// `anchor_flow`, `action_latent`, `anchor_spacing_m`, `anchor_points_fewest`,
+    /// `prior_temperature`, `refiner`), which change the loss, the Procrustes pairs or the
+    /// inference pre- and post-processing and no tensor's shape or role. Used by `train --init` to fine-tune with another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
         let mut recipe_free = other.clone();
         recipe_free.name.clone_from(&self.name);
@@ -465,6 +475,7 @@ impl ModelConfig {
         recipe_free.action_latent = self.action_latent;
         recipe_free.anchor_spacing_m = self.anchor_spacing_m;
         recipe_free.anchor_points_fewest = self.anchor_points_fewest;
+        recipe_free.prior_temperature = self.prior_temperature;
         recipe_free.refiner.clone_from(&self.refiner);
         &recipe_free == self
     }
@@ -515,7 +526,14 @@ impl ModelConfig {
         let fewest_ok = self
             .anchor_points_fewest
             .is_none_or(|n| n >= self.k && n <= self.anchor_points_range().1);
-        let checks: [(bool, &str); 13] = [
+        let temperature_ok = self
+            .prior_temperature
+            .is_none_or(|t| t.is_finite() && t > 0.0 && t <= 100.0);
+        let checks: [(bool, &str); 14] = [
+            (
+                temperature_ok,
+                "prior_temperature must be a number in (0, 100]",
+            ),
             (self.points_action >= 2, "points_action must be at least 2"),
             (self.points_anchor >= 2, "points_anchor must be at least 2"),
             (self.width > 0, "width must be positive"),

@@ -69,6 +69,10 @@ pub struct EvalArgs {
     /// with the default floor, the spacing alone (same weights): the "(spacing only)" rows.
     #[arg(long)]
     pub with_spacing_only: bool,
+    /// Also evaluate each model that draws from a tempered prior (`prior_temperature`) with
+    /// the learned prior as it is (same weights): the "(untempered prior)" rows.
+    #[arg(long)]
+    pub with_untempered_prior: bool,
     /// A refinement network (`.bpk` of a `cpu-refine` configuration, its `.json` beside it)
     /// applied after the push by every `--model` with a latent, in place of the one its
     /// configuration names (if any).
@@ -158,11 +162,17 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             None
         };
+        let untempered = if args.with_untempered_prior {
+            model.with_untempered_prior()
+        } else {
+            None
+        };
         models.push(model);
         models.extend(action_mode);
         models.extend(sampled_action);
         models.extend(fixed_anchor);
         models.extend(spacing_only);
+        models.extend(untempered);
         models.extend(uniform);
         models.extend(ablations);
         models.extend(unrefined);
