@@ -289,6 +289,25 @@ fn assert_rows_start_with(o: &std::process::Output, prefixes: &[&str]) {
     }
 }
 
+/// A copy of `weights` (and its configuration) in `dir/name/` with `edit` applied to the
+/// configuration: the same network under another inference setting.
+fn with_config_edit(
+    weights: &Path,
+    dir: &Path,
+    name: &str,
+    edit: impl FnOnce(&mut serde_json::Value),
+) -> std::path::PathBuf {
+    let mut config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
+            .unwrap();
+    edit(&mut config);
+    let dir = dir.join(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(weights, dir.join("taxposed.bpk")).unwrap();
+    std::fs::write(dir.join("taxposed.json"), config.to_string()).unwrap();
+    dir.join("taxposed.bpk")
+}
+
 /// A tiny refiner (`refine_crop`, TAX-Pose) trained for two steps from a JSON configuration.
 fn tiny_refiner(dir: &Path) -> std::path::PathBuf {
     let first = tiny_weights(&dir.join("first"));
@@ -356,17 +375,11 @@ fn a_refiner_adds_its_stage_and_its_ablation_row_and_a_wrong_one_is_one_line() {
 fn a_floor_on_the_spaced_anchor_has_its_ablation_row_and_a_floor_below_k_is_one_line() {
     let tmp = tempfile::tempdir().unwrap();
     let weights = tiny_weights(tmp.path());
-    let with_floor = |fewest: usize| -> std::path::PathBuf {
-        let mut config: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
-                .unwrap();
-        config["anchor_spacing_m"] = 0.03.into();
-        config["anchor_points_fewest"] = fewest.into();
-        let dir = tmp.path().join(format!("floor-{fewest}"));
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::copy(&weights, dir.join("taxposed.bpk")).unwrap();
-        std::fs::write(dir.join("taxposed.json"), config.to_string()).unwrap();
-        dir.join("taxposed.bpk")
+    let with_floor = |fewest: usize| {
+        with_config_edit(&weights, tmp.path(), &format!("floor-{fewest}"), |c| {
+            c["anchor_spacing_m"] = 0.03.into();
+            c["anchor_points_fewest"] = fewest.into();
+        })
     };
     let eval = |model: &Path| {
         Command::new(bin())
@@ -404,16 +417,10 @@ fn a_floor_on_the_spaced_anchor_has_its_ablation_row_and_a_floor_below_k_is_one_
 fn a_tempered_prior_has_its_ablation_row_and_a_temperature_of_zero_is_one_line() {
     let tmp = tempfile::tempdir().unwrap();
     let weights = tiny_weights(tmp.path());
-    let with_temperature = |name: &str, t: f64| -> std::path::PathBuf {
-        let mut config: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(weights.with_extension("json")).unwrap())
-                .unwrap();
-        config["prior_temperature"] = t.into();
-        let dir = tmp.path().join(name);
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::copy(&weights, dir.join("taxposed.bpk")).unwrap();
-        std::fs::write(dir.join("taxposed.json"), config.to_string()).unwrap();
-        dir.join("taxposed.bpk")
+    let with_temperature = |name: &str, t: f64| {
+        with_config_edit(&weights, tmp.path(), name, |c| {
+            c["prior_temperature"] = t.into();
+        })
     };
     let eval = |model: &Path| {
         Command::new(bin())

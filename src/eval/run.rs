@@ -198,44 +198,57 @@ impl EvalModel {
     /// For a model whose configuration has the collision-aware push on: the same weights with
     /// the push off (its ablation row); `None` otherwise.
     pub fn without_push(&self) -> Option<Self> {
-        let config = self.predictor.config();
-        config.push_out?;
-        let mut config = config.clone();
-        config.push_out = None;
-        Some(self.same_network_with("no push", config))
+        self.ablation("no push", |c| c.push_out.is_some(), |c| c.push_out = None)
     }
 
     /// For a model whose configuration samples the anchor by spacing
     /// (`anchor_spacing_m`): the same weights with exactly `points_anchor` anchor points, as
     /// in the paper (its "(fixed N_B)" ablation row); `None` otherwise.
     pub fn with_fixed_anchor_points(&self) -> Option<Self> {
-        let config = self.predictor.config();
-        config.anchor_spacing_m?;
-        let mut config = config.clone();
-        config.anchor_spacing_m = None;
-        Some(self.same_network_with("fixed N_B", config))
+        self.ablation(
+            "fixed N_B",
+            |c| c.anchor_spacing_m.is_some(),
+            |c| c.anchor_spacing_m = None,
+        )
     }
 
     /// For a model that sets a floor on its spaced anchor (`anchor_points_fewest`): the same
     /// weights with the default floor, the spacing alone (its "(spacing only)" ablation row);
     /// `None` otherwise.
     pub fn with_spacing_only(&self) -> Option<Self> {
-        let config = self.predictor.config();
-        config.anchor_spacing_m?;
-        config.anchor_points_fewest?;
-        let mut config = config.clone();
-        config.anchor_points_fewest = None;
-        Some(self.same_network_with("spacing only", config))
+        self.ablation(
+            "spacing only",
+            |c| c.anchor_spacing_m.is_some() && c.anchor_points_fewest.is_some(),
+            |c| c.anchor_points_fewest = None,
+        )
     }
 
     /// For a model that draws from a tempered prior (`prior_temperature`): the same weights
-    /// drawing from the learned prior as it is (its "(untempered prior)" ablation row); `None` otherwise.
+    /// drawing from the learned prior as it is (its "(untempered prior)" ablation row); `None`
+    /// otherwise.
     pub fn with_untempered_prior(&self) -> Option<Self> {
-        let config = self.predictor.config();
-        config.prior_temperature?;
-        let mut config = config.clone();
-        config.prior_temperature = None;
-        Some(self.same_network_with("untempered prior", config))
+        self.ablation(
+            "untempered prior",
+            |c| c.prior_temperature.is_some(),
+            |c| c.prior_temperature = None,
+        )
+    }
+
+    /// The ablation row `"{label} ({suffix})"` of a model whose configuration `applies` to: the
+    /// same weights under the configuration that `edit` makes of it; `None` where it does not
+    /// apply.
+    fn ablation(
+        &self,
+        suffix: &str,
+        applies: impl FnOnce(&ModelConfig) -> bool,
+        edit: impl FnOnce(&mut ModelConfig),
+    ) -> Option<Self> {
+        let mut config = self.predictor.config().clone();
+        if !applies(&config) {
+            return None;
+        }
+        edit(&mut config);
+        Some(self.same_network_with(suffix, config))
     }
 
     /// The same network and weights under another inference `config`, labelled

@@ -264,28 +264,13 @@ impl AnchorGrid {
     #[cfg(test)]
     fn within(&self, p: &Point3<f64>, mut f: impl FnMut(f64, &Point3<f64>)) -> f64 {
         let mut nearest = block_cover(self.cell_m, p);
-        let (x, y, z) = Self::key(self.cell_m, p);
-        for dx in -1..=1i64 {
-            for dy in -1..=1i64 {
-                for dz in -1..=1i64 {
-                    let k = (
-                        x.saturating_add(dx),
-                        y.saturating_add(dy),
-                        z.saturating_add(dz),
-                    );
-                    let Some((start, end)) = self.cells.get(k) else {
-                        continue;
-                    };
-                    for q in &self.points[start as usize..end as usize] {
-                        let d = (p - q).norm();
-                        nearest = nearest.min(d);
-                        if d < self.cell_m {
-                            f(d, q);
-                        }
-                    }
-                }
+        self.for_each_in_block(p, 1, |_, q| {
+            let d = (p - q).norm();
+            nearest = nearest.min(d);
+            if d < self.cell_m {
+                f(d, q);
             }
-        }
+        });
         nearest
     }
 
@@ -294,6 +279,17 @@ impl AnchorGrid {
     /// them in (cells lexicographically, then input order).
     fn gather(&self, p: &Point3<f64>, radius_m: f64, out: &mut Vec<u32>) {
         let reach = (radius_m / self.cell_m).ceil().max(1.0) as i64;
+        self.for_each_in_block(p, reach, |i, q| {
+            if (p - q).norm() < radius_m {
+                out.push(i);
+            }
+        });
+    }
+
+    /// Calls `f(i, q)` for every anchor point q (index i into `points`) in the cells within
+    /// `reach` cells of p's cell per axis: cells lexicographically, then input order, which is
+    /// ascending i.
+    fn for_each_in_block(&self, p: &Point3<f64>, reach: i64, mut f: impl FnMut(u32, &Point3<f64>)) {
         let (x, y, z) = Self::key(self.cell_m, p);
         for dx in -reach..=reach {
             for dy in -reach..=reach {
@@ -307,9 +303,7 @@ impl AnchorGrid {
                         continue;
                     };
                     for (i, q) in (start..end).zip(&self.points[start as usize..end as usize]) {
-                        if (p - q).norm() < radius_m {
-                            out.push(i);
-                        }
+                        f(i, q);
                     }
                 }
             }
