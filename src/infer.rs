@@ -214,6 +214,7 @@ fn ms(since: Instant) -> f64 {
 }
 
 /// The decoder's outputs for some rows, on the host, row-major (`[B, …]` flattened).
+#[derive(Default)]
 struct HostDecoded {
     /// `[B, N, 3]` action flows.
     flows_a: Vec<f32>,
@@ -236,16 +237,7 @@ struct HostDecoded {
 impl HostDecoded {
     /// The parts' rows one after the other, in order.
     fn concat(parts: Vec<HostDecoded>) -> HostDecoded {
-        let mut all = HostDecoded {
-            flows_a: Vec::new(),
-            flows_b: Vec::new(),
-            w_a: Vec::new(),
-            w_b: Vec::new(),
-            rot: Vec::new(),
-            tr: Vec::new(),
-            lat_a: Vec::new(),
-            lat_b: Vec::new(),
-        };
+        let mut all = HostDecoded::default();
         for p in parts {
             all.flows_a.extend(p.flows_a);
             all.flows_b.extend(p.flows_b);
@@ -537,7 +529,6 @@ impl Predictor {
         let batch = if indices.is_some() { firsts.len() } else { 1 };
         // With p_A at the mode every row's action input is the same: embed it once.
         let shared_action = action_mode && action_argmax.is_some();
-        let host = self.decode_split(&prep, indices.as_ref(), batch, shared_action);
         let HostDecoded {
             flows_a,
             flows_b,
@@ -547,7 +538,7 @@ impl Predictor {
             tr,
             lat_a,
             lat_b,
-        } = host;
+        } = self.decode_split(&prep, indices.as_ref(), batch, shared_action);
         let draw_index = |r: usize| indices.as_ref().map(|(ia, ib)| (ia[r], ib[r]));
 
         let c = prep.offset_m;
@@ -586,10 +577,7 @@ impl Predictor {
                     })
                     .collect()
             };
-            let (action_index, anchor_index) = match draw_index(r) {
-                Some((i, j)) => (Some(i), Some(j)),
-                None => (None, None),
-            };
+            let (action_index, anchor_index) = draw_index(r).unzip();
             let (distance_action_m, distance_anchor_m) = match (action_index, anchor_index) {
                 (Some(i), Some(j)) => (
                     dist(&prep.action_m, &prep.action_m[i]),

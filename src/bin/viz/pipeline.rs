@@ -22,11 +22,10 @@ pub struct Predicted {
     pub prediction: Prediction,
     /// The oracle's verdict per sample (`None` where it could not judge).
     pub verdicts: Vec<Option<Verdict>>,
-    /// The episode's oracle, where the model stage built it beside the model (`judge` builds
-    /// it otherwise); `None` inside where the episode has no meshes to judge with.
-    pub oracle: Option<Option<Result<Oracle, SimError>>>,
-    /// Oracle wall time, ms: the checks, and building the oracle where the model stage did
-    /// not.
+    /// The episode's oracle, built by the model stage beside the model, for `judge` to take;
+    /// `None` where the episode has no meshes to judge with.
+    pub oracle: Option<Result<Oracle, SimError>>,
+    /// Oracle wall time, ms: the checks (the oracle was built beside the model).
     pub oracle_ms: f64,
     /// The latent sweep's placements (`--sweep`), decoded by the model stage.
     pub sweep: Option<LatentSweep>,
@@ -38,7 +37,7 @@ pub struct Predicted {
 pub trait Stages: Sync {
     /// Read one input.
     fn load(&self, input: &Input) -> Result<Episode>;
-    /// Predict one episode (runs on the calling thread); `verdicts` left empty.
+    /// Predict one episode (runs on the calling thread); `verdicts` left empty, `oracle` built.
     fn predict(&self, episode: &Episode) -> Result<Predicted>;
     /// Judge the placements of one prediction (runs on the logger thread): fills `verdicts`
     /// and `oracle_ms`.

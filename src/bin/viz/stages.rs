@@ -128,17 +128,13 @@ impl Stages for RealStages {
             (predicted, oracle)
         });
         let mut predicted = predicted?;
-        predicted.oracle = Some(oracle);
+        predicted.oracle = oracle;
         Ok(predicted)
     }
 
     fn judge(&self, episode: &Episode, predicted: &mut Predicted) {
         let t = Instant::now();
-        let oracle = predicted
-            .oracle
-            .take()
-            .unwrap_or_else(|| episode_oracle(episode));
-        predicted.verdicts = match oracle {
+        predicted.verdicts = match predicted.oracle.take() {
             None => Vec::new(),
             Some(Ok(oracle)) => {
                 if let Some(sweep) = &predicted.sweep {
