@@ -7,12 +7,14 @@
 //! (Contract shared by `viz`, `eval` and `train`; the model issue implements [`Predictor`].)
 
 use crate::episode::{Cloud, Observation};
+use crate::geometry::cloud_parts::parts;
 use crate::geometry::distinct::distinct;
 use crate::geometry::farthest_point::{farthest_point_indices, farthest_point_indices_spaced};
 use crate::geometry::push_out::{push_out_all, PushOut};
-use crate::model::config::LatentPick;
+use crate::model::config::{LatentDraws, LatentPick};
 use crate::model::gumbel::{gumbel_argmax, gumbel_noise, one_hot};
 use crate::model::layers::{float_tensor, to_host};
+use crate::model::systematic::systematic_draws;
 use crate::model::training::{init_network, load_config, load_network, sibling};
 use crate::model::{ModelConfig, ModelError, TaxPoseD};
 use crate::refine::{Refined, Refiner};
@@ -465,7 +467,8 @@ impl Predictor {
         })
     }
 
-    /// K cross-poses for one observation: p(z|X) once, K Gumbel draws, the decoder batched
+    /// K cross-poses for one observation: p(z|X) once, K draws (hard Gumbel samples, or for
+    /// p_B systematic ones where `anchor_draws` says so), the decoder batched
     /// over K. Deterministic for `seed`. Everything returned is in the observation's world
     /// frame.
     pub fn predict(
@@ -503,18 +506,27 @@ impl Predictor {
         // its gradient tensors.
         let picks: Option<Vec<(usize, usize)>> = prior.map(|(la, lb)| {
             let (la, lb) = (self.tempered(to_host(la)), self.tempered(to_host(lb)));
-            // The noise is drawn either way, so p_B's draws do not depend on how p_A is picked.
+            // The noise is drawn either way, so p_B's draws do not depend on how p_A is picked,
+            // nor p_A's on how p_B's are made.
             let noise_a = gumbel_noise(&mut rng, samples_k * n);
             let noise_b = gumbel_noise(&mut rng, samples_k * m);
+            let anchor_picks: Vec<usize> = match self.config.anchor_draws {
+                Some(LatentDraws::Systematic) => {
+                    systematic_draws(&lb, &parts(&prep.anchor_m), samples_k, &mut rng)
+                }
+                Some(LatentDraws::Independent) | None => {
+                    noise_b.chunks(m).map(|gb| gumbel_argmax(&lb, gb)).collect()
+                }
+            };
             noise_a
                 .chunks(n)
-                .zip(noise_b.chunks(m))
-                .map(|(ga, gb)| {
+                .zip(anchor_picks)
+                .map(|(ga, j)| {
                     let i = match action_argmax.filter(|_| action_mode) {
                         Some(i) => i,
                         None => gumbel_argmax(&la, ga),
                     };
-                    (i, gumbel_argmax(&lb, gb))
+                    (i, j)
                 })
                 .collect()
         });

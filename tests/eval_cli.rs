@@ -448,3 +448,43 @@ fn a_tempered_prior_has_its_ablation_row_and_a_temperature_of_zero_is_one_line()
     assert!(err.contains("prior_temperature"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn systematic_draws_have_their_ablation_row_and_an_unknown_kind_is_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let with_draws = |name: &str, kind: &str| {
+        with_config_edit(&weights, tmp.path(), name, |c| {
+            c["anchor_draws"] = kind.into();
+        })
+    };
+    let eval = |model: &Path| {
+        Command::new(bin())
+            .args(["eval", "--model"])
+            .arg(model)
+            .arg("--with-independent-draws")
+            .args(ONE_SMALL_SCENE)
+            .output()
+            .unwrap()
+    };
+    assert_rows_start_with(
+        &eval(&with_draws("systematic", "Systematic")),
+        &[
+            "TAX-PoseD (learned prior) ",
+            "TAX-PoseD (learned prior) (independent draws)",
+        ],
+    );
+    // Independent draws are the paper's: there is nothing to ablate.
+    assert_rows_start_with(
+        &eval(&with_draws("independent", "Independent")),
+        &["TAX-PoseD (learned prior) "],
+    );
+    assert_rows_start_with(&eval(&weights), &["TAX-PoseD (learned prior) "]);
+
+    let o = eval(&with_draws("unknown", "Stratified"));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("Stratified"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

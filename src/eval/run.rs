@@ -20,7 +20,7 @@ use crate::eval::metrics::{
 use crate::eval::report::{Cell, EvalReport, ModelInfo, EVAL_REPORT_FORMAT};
 use crate::geometry::distinct::on_distinct_poses;
 use crate::infer::Predictor;
-use crate::model::config::LatentPick;
+use crate::model::config::{LatentDraws, LatentPick};
 use crate::model::{ModelConfig, ModelError, Variant};
 use crate::ranking::{plausibility, Plausibility};
 use crate::refine::Refiner;
@@ -231,6 +231,17 @@ impl EvalModel {
             "untempered prior",
             |c| c.prior_temperature.is_some(),
             |c| c.prior_temperature = None,
+        )
+    }
+
+    /// For a model that makes its p_B draws by systematic sampling over the anchor's parts
+    /// (`anchor_draws: Systematic`): the same weights with K independent draws, as in the paper
+    /// (its "(independent draws)" ablation row); `None` otherwise.
+    pub fn with_independent_draws(&self) -> Option<Self> {
+        self.ablation(
+            "independent draws",
+            |c| c.anchor_draws == Some(LatentDraws::Systematic),
+            |c| c.anchor_draws = None,
         )
     }
 

@@ -2,6 +2,7 @@
 //! Procrustes, farthest-point sampling, occlusion.
 
 pub mod anchor_crop;
+pub mod cloud_parts;
 pub mod distinct;
 pub mod farthest_point;
 pub mod pose_error;

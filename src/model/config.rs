@@ -231,6 +231,9 @@ pub struct ModelConfig {
     /// prior as it is (the paper). The reported and logged p(z|X) is always the learned one.
     /// Training is unchanged.
     pub prior_temperature: Option<f64>,
+    /// Inference: how the K draws of p_B are made from p(z_B|X); `None`:
+    /// [`LatentDraws::Independent`] (the paper). Training is unchanged.
+    pub anchor_draws: Option<LatentDraws>,
     /// A refiner network ([`RefineCrop`]): trained on local crops around perturbed demo
     /// placements and applied to a first stage's placements. `None`: a first-stage network.
     pub refine_crop: Option<RefineCrop>,
@@ -251,6 +254,19 @@ pub enum LatentPick {
     /// the K samples 0.664 / 0.830 / 0.691 on 1 / 2 / 3 racks, against 0.623 / 0.782 / 0.655
     /// with p_A sampled; chosen first on validation scenes (seed 2000).
     Mode,
+}
+
+/// How inference makes its K draws of a latent point from p(z|X).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LatentDraws {
+    /// K independent draws (hard Gumbel samples; the paper).
+    Independent,
+    /// Systematic sampling over the cloud's parts ([`crate::model::systematic`]; on a
+    /// multi-rack anchor the parts are the racks, found from the cloud by
+    /// [`crate::geometry::cloud_parts::parts`]): each draw, the first included, is still
+    /// distributed as p(z|X), but a part holding mass m gets ⌊mK⌋ or ⌈mK⌉ of the K draws, where
+    /// independent draws miss it with probability (1 − m)^K.
+    Systematic,
 }
 
 impl ModelConfig {
@@ -304,6 +320,7 @@ impl ModelConfig {
             anchor_spacing_m: None,
             anchor_points_fewest: None,
             prior_temperature: None,
+            anchor_draws: None,
             refine_crop: None,
             refiner: None,
         }
@@ -317,8 +334,11 @@ impl ModelConfig {
     /// [`CPU_EQUI_ANCHOR_SPACING_M`], with at least 192 points (`anchor_points_fewest`: a
     /// 1-rack anchor at the 2-rack point count; validation scenes, seed 2000, 60 per rack
     /// count, mean success over K = 16: 0.945 → 0.986 on 1 rack, 0.976 → 0.980 on 2, 3 racks
-    /// unchanged at 0.952, session 16), and p_A is taken at its mode ([`LatentPick::Mode`]; p_B,
-    /// the rack, is still sampled). (The first shipped run used the dual flow:
+    /// unchanged at 0.952, session 16), p_A is taken at its mode ([`LatentPick::Mode`]; p_B,
+    /// the rack, is still sampled), and the K draws of p_B are systematic over the anchor's
+    /// parts ([`LatentDraws::Systematic`]; validation scenes, seed 2000, 200 3-rack scenes:
+    /// coverage 0.960 → 0.967, within noise, each draw's distribution unchanged, session 18).
+    /// (The first shipped run used the dual flow:
     /// `assets/cpu-equi-dual/taxposed.json`.)
     pub fn cpu_equi() -> Self {
         let points_anchor = 192;
@@ -342,6 +362,7 @@ impl ModelConfig {
             anchor_spacing_m: Some(CPU_EQUI_ANCHOR_SPACING_M),
             anchor_points_fewest: Some(points_anchor),
             prior_temperature: None,
+            anchor_draws: Some(LatentDraws::Systematic),
             action_latent: Some(LatentPick::Mode),
             ..Self::cpu_default()
         }
@@ -403,6 +424,7 @@ impl ModelConfig {
             anchor_spacing_m: None,
             anchor_points_fewest: None,
             prior_temperature: None,
+            anchor_draws: None,
             refine_crop: None,
             refiner: None,
         }
@@ -437,6 +459,7 @@ impl ModelConfig {
             anchor_spacing_m: None,
             anchor_points_fewest: None,
             prior_temperature: None,
+            anchor_draws: None,
             refine_crop: None,
             refiner: None,
         }
@@ -464,7 +487,7 @@ impl ModelConfig {
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
     /// `anchor_flow`, `action_latent`, `anchor_spacing_m`, `anchor_points_fewest`,
-    /// `prior_temperature`, `refiner`), which change the loss, the Procrustes pairs or the
+    /// `prior_temperature`, `anchor_draws`, `refiner`), which change the loss, the Procrustes pairs or the
     /// inference pre- and post-processing and no tensor's shape or role. Used by `train --init`
     /// to fine-tune with another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
@@ -477,6 +500,7 @@ impl ModelConfig {
         recipe_free.anchor_spacing_m = self.anchor_spacing_m;
         recipe_free.anchor_points_fewest = self.anchor_points_fewest;
         recipe_free.prior_temperature = self.prior_temperature;
+        recipe_free.anchor_draws = self.anchor_draws;
         recipe_free.refiner.clone_from(&self.refiner);
         &recipe_free == self
     }

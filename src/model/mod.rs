@@ -20,6 +20,7 @@ pub mod network;
 pub mod prior;
 pub mod procrustes;
 pub mod softmax_rows;
+pub mod systematic;
 #[cfg(test)]
 pub mod test_tensors;
 pub mod training;

@@ -73,6 +73,11 @@ pub struct EvalArgs {
     /// the learned prior as it is (same weights): the "(untempered prior)" rows.
     #[arg(long)]
     pub with_untempered_prior: bool,
+    /// Also evaluate each model that draws p_B systematically over the anchor's parts
+    /// (`anchor_draws: Systematic`) with K independent draws instead (same weights): the
+    /// "(independent draws)" rows.
+    #[arg(long)]
+    pub with_independent_draws: bool,
     /// A refinement network (`.bpk` of a `cpu-refine` configuration, its `.json` beside it)
     /// applied after the push by every `--model` with a latent, in place of the one its
     /// configuration names (if any).
@@ -167,12 +172,18 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             None
         };
+        let independent = if args.with_independent_draws {
+            model.with_independent_draws()
+        } else {
+            None
+        };
         models.push(model);
         models.extend(action_mode);
         models.extend(sampled_action);
         models.extend(fixed_anchor);
         models.extend(spacing_only);
         models.extend(untempered);
+        models.extend(independent);
         models.extend(uniform);
         models.extend(ablations);
         models.extend(unrefined);
