@@ -7,6 +7,7 @@
 
 use super::sweep::SweepAnalysis;
 use crate::episode::Episode;
+use crate::geometry::cloud_parts::parts;
 use crate::geometry::pose_error::{closest, displacement_m, PoseError};
 use crate::infer::Prediction;
 use crate::ranking::{plausibility, rank, Plausibility, RANKING};
@@ -52,6 +53,12 @@ pub struct EpisodeAnalysis {
     pub target_mass: Vec<f64>,
     /// Samples whose nearest target is each target, in target order.
     pub samples_per_target: Vec<usize>,
+    /// p(z_B|X) mass per part of the model's anchor (its racks, found from the observed cloud
+    /// alone by [`parts`]; parts numbered by their lowest point index). Needs no ground truth,
+    /// so demos and live clouds have it too; empty without a prior (TAX-Pose).
+    pub part_mass: Vec<f64>,
+    /// Samples whose p_B lies in each anchor part, in part order; empty without a prior.
+    pub samples_per_part: Vec<usize>,
     /// Shannon entropy of p(z_A|X), nats (`None` without a prior).
     pub action_entropy: Option<f64>,
     /// Shannon entropy of p(z_B|X), nats.
@@ -94,8 +101,11 @@ impl EpisodeAnalysis {
             }
         }
         let plausibility = plausibility(&episode.observation, prediction);
+        let (part_mass, samples_per_part) = part_mass(prediction);
         Self {
             target_mass: target_mass(episode, prediction),
+            part_mass,
+            samples_per_part,
             samples,
             samples_per_target,
             action_entropy: entropy(&prediction.prior_action),
@@ -176,6 +186,29 @@ fn target_mass(episode: &Episode, prediction: &Prediction) -> Vec<f64> {
         mass[i] += p as f64;
     }
     mass
+}
+
+/// p(z_B|X) mass per anchor part and the samples whose p_B lies in each (see
+/// [`EpisodeAnalysis::part_mass`]); both empty without a prior.
+fn part_mass(prediction: &Prediction) -> (Vec<f64>, Vec<usize>) {
+    if prediction.prior_anchor.len() != prediction.anchor_points_m.len()
+        || prediction.prior_anchor.is_empty()
+    {
+        return (Vec::new(), Vec::new());
+    }
+    let part = parts(&prediction.anchor_points_m);
+    let count = part.iter().max().map_or(0, |&p| p + 1);
+    let mut mass = vec![0.0f64; count];
+    for (&i, &p) in part.iter().zip(&prediction.prior_anchor) {
+        mass[i] += p as f64;
+    }
+    let mut samples = vec![0usize; count];
+    for j in prediction.samples.iter().filter_map(|s| s.anchor_index) {
+        if let Some(&i) = part.get(j) {
+            samples[i] += 1;
+        }
+    }
+    (mass, samples)
 }
 
 /// −Σ p ln p in nats; `None` for an empty distribution.

@@ -232,6 +232,11 @@ pub struct PriorReport {
     pub anchor_entropy: Option<f64>,
     /// p(z_B|X) mass per target; `null` without targets.
     pub target_mass: Option<Vec<TargetMass>>,
+    /// p(z_B|X) mass per part of the model's anchor (its racks, found from the observed cloud
+    /// alone), parts numbered by their lowest point index; `null` without a prior.
+    pub part_mass: Option<Vec<f64>>,
+    /// Samples whose p_B lies in each anchor part, in part order; `null` without a prior.
+    pub samples_per_part: Option<Vec<usize>>,
 }
 
 /// Prior mass on one target.
@@ -444,6 +449,9 @@ impl EpisodeReport {
                         })
                         .collect()
                 }),
+                part_mass: (!analysis.part_mass.is_empty()).then(|| analysis.part_mass.clone()),
+                samples_per_part: (!analysis.samples_per_part.is_empty())
+                    .then(|| analysis.samples_per_part.clone()),
             },
             samples,
             ranking: analysis.ranking.clone(),

@@ -85,6 +85,20 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
             "the episode has no ground-truth targets: errors and coverage are not known\n"
         );
     }
+    if !analysis.part_mass.is_empty() {
+        let counts: Vec<String> = analysis
+            .samples_per_part
+            .iter()
+            .map(|c| c.to_string())
+            .collect();
+        let _ = writeln!(
+            s,
+            "prior mass per anchor part (from the cloud alone) {} over {} parts; samples per part {}\n",
+            slash_list(&analysis.part_mass),
+            analysis.part_mass.len(),
+            counts.join(" / ")
+        );
+    }
     let judged: Vec<_> = analysis
         .samples
         .iter()

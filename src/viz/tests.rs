@@ -163,6 +163,13 @@ fn analysis_finds_nearest_targets_and_mass() {
     assert_eq!(a.target_mass.len(), 2);
     assert!((a.target_mass.iter().sum::<f64>() - 1.0).abs() < 1e-5);
     assert!(a.target_mass[0] > a.target_mass[1], "{:?}", a.target_mass);
+    // The anchor's two columns are its parts, found without the targets: the same masses.
+    assert_eq!(a.part_mass.len(), 2);
+    for (part, target) in a.part_mass.iter().zip(&a.target_mass) {
+        assert!((part - target).abs() < 1e-9, "{:?}", a.part_mass);
+    }
+    // p_B of the 4 samples: anchor points 0, 7, 14 and 21, all in the first column.
+    assert_eq!(a.samples_per_part, vec![4, 0]);
     assert!((a.samples[2].closest.unwrap().1.translation_m - 0.004).abs() < 1e-9);
     // A pure shift moves the mug's centroid by as much as the origin.
     let at_mug = a.samples[2].centroid_error_m.unwrap();
@@ -260,6 +267,9 @@ fn report_agrees_with_analysis() {
     assert_eq!(v["samples"][0]["closest_target"], "rack0/peg0");
     assert_eq!(v["coverage"]["targets_hit"], 2);
     assert_eq!(v["prior"]["target_mass"][1]["target"], "rack1/peg0");
+    assert_eq!(v["prior"]["samples_per_part"], serde_json::json!([4, 0]));
+    let part_mass = v["prior"]["part_mass"][0].as_f64().unwrap();
+    assert!((part_mass - a.part_mass[0]).abs() < 1e-12);
     let m = &v["samples"][2]["transform"];
     assert_eq!(m[3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
     assert!((m[0][3].as_f64().unwrap() - (-0.296)).abs() < 1e-9);
@@ -289,6 +299,18 @@ fn no_targets_no_oracle_still_logs() {
     assert!(v["coverage"].is_null());
     assert!(v["samples"][0]["closest_target"].is_null());
     assert!(v["prior"]["target_mass"].is_null());
+    // The parts need no targets: a demo or a live cloud still gets the mass per part.
+    assert_eq!(v["prior"]["part_mass"].as_array().map(Vec::len), Some(2));
+    // Without a prior (TAX-Pose) there is nothing to split.
+    let mut no_prior = pred.clone();
+    no_prior.prior_anchor.clear();
+    no_prior.prior_action.clear();
+    let a = EpisodeAnalysis::new(&ep, &no_prior, &[]);
+    assert!(a.part_mass.is_empty() && a.samples_per_part.is_empty());
+    let v =
+        serde_json::to_value(EpisodeReport::new(&ep, &no_prior, &a, Default::default())).unwrap();
+    assert!(v["prior"]["part_mass"].is_null());
+    assert!(v["prior"]["samples_per_part"].is_null());
 }
 
 #[test]
