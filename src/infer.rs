@@ -14,7 +14,7 @@ use crate::geometry::push_out::{push_out_all, PushOut};
 use crate::model::config::{LatentDraws, LatentPick};
 use crate::model::gumbel::{gumbel_argmax, gumbel_noise, one_hot};
 use crate::model::layers::{float_tensor, to_host};
-use crate::model::systematic::systematic_draws;
+use crate::model::systematic::{per_part_draws, systematic_draws};
 use crate::model::training::{init_network, load_config, load_network, sibling};
 use crate::model::{ModelConfig, ModelError, TaxPoseD};
 use crate::refine::{Refined, Refiner};
@@ -513,6 +513,9 @@ impl Predictor {
             let anchor_picks: Vec<usize> = match self.config.anchor_draws {
                 Some(LatentDraws::Systematic) => {
                     systematic_draws(&lb, &parts(&prep.anchor_m), samples_k, &mut rng)
+                }
+                Some(LatentDraws::PerPart) => {
+                    per_part_draws(&lb, &parts(&prep.anchor_m), samples_k, &mut rng)
                 }
                 Some(LatentDraws::Independent) | None => {
                     noise_b.chunks(m).map(|gb| gumbel_argmax(&lb, gb)).collect()

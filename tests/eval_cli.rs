@@ -467,13 +467,15 @@ fn systematic_draws_have_their_ablation_row_and_an_unknown_kind_is_one_line() {
             .output()
             .unwrap()
     };
-    assert_rows_start_with(
-        &eval(&with_draws("systematic", "Systematic")),
-        &[
-            "TAX-PoseD (learned prior) ",
-            "TAX-PoseD (learned prior) (independent draws)",
-        ],
-    );
+    for kind in ["Systematic", "PerPart"] {
+        assert_rows_start_with(
+            &eval(&with_draws(kind, kind)),
+            &[
+                "TAX-PoseD (learned prior) ",
+                "TAX-PoseD (learned prior) (independent draws)",
+            ],
+        );
+    }
     // Independent draws are the paper's: there is nothing to ablate.
     assert_rows_start_with(
         &eval(&with_draws("independent", "Independent")),

@@ -462,9 +462,10 @@ fn a_prior_temperature_changes_the_draws_and_not_the_reported_prior() {
 }
 
 #[test]
-fn systematic_draws_give_every_rack_its_share_of_the_k_draws() {
+fn draws_over_the_anchor_parts_give_every_rack_its_share_of_the_k_draws() {
     // The shipped weights on a 3-rack scene: each rack is one part of the anchor, and gets
-    // ⌊mK⌋ or ⌈mK⌉ of the K draws of p_B, m being the prior's mass on it.
+    // ⌊mK⌋ or ⌈mK⌉ of the K draws of p_B, m being the prior's mass on it, with either way of
+    // drawing over the parts.
     let shipped = Predictor::load(&Predictor::default_weights()).unwrap();
     let episode = taxposed::sim::episode_for(3, 7100, taxposed::sim::Split::Test).unwrap();
     let with = |draws: Option<LatentDraws>| {
@@ -478,41 +479,46 @@ fn systematic_draws_give_every_rack_its_share_of_the_k_draws() {
         p.samples.iter().map(|s| s.anchor_index.unwrap()).collect()
     };
     let k = 16;
-    let independent = with(Some(LatentDraws::Independent));
-    let systematic = with(Some(LatentDraws::Systematic));
     // `Independent` is the paper's draws, the same as no setting.
     assert_eq!(
         anchor_draws(&with(None).predict(&episode.observation, k, 3).unwrap()),
-        anchor_draws(&independent.predict(&episode.observation, k, 3).unwrap())
+        anchor_draws(
+            &with(Some(LatentDraws::Independent))
+                .predict(&episode.observation, k, 3)
+                .unwrap()
+        )
     );
-    for seed in 0..6 {
-        let pred = systematic.predict(&episode.observation, k, seed).unwrap();
-        let part = parts(&pred.anchor_points_m);
-        let count = part.iter().max().unwrap() + 1;
-        assert_eq!(count, 3, "the anchor's parts are its 3 racks");
-        let draws = anchor_draws(&pred);
-        for rack in 0..count {
-            let mass: f64 = (0..part.len())
-                .filter(|&i| part[i] == rack)
-                .map(|i| pred.prior_anchor[i] as f64)
-                .sum();
-            let got = draws.iter().filter(|&&j| part[j] == rack).count() as f64;
-            let share = mass * k as f64;
-            assert!(
-                got >= (share - 1e-3).floor() && got <= (share + 1e-3).ceil(),
-                "seed {seed}, part {rack}: {got} draws for mass {mass:.4}"
-            );
+    for kind in [LatentDraws::Systematic, LatentDraws::PerPart] {
+        let predictor = with(Some(kind));
+        for seed in 0..6 {
+            let pred = predictor.predict(&episode.observation, k, seed).unwrap();
+            let part = parts(&pred.anchor_points_m);
+            let count = part.iter().max().unwrap() + 1;
+            assert_eq!(count, 3, "the anchor's parts are its 3 racks");
+            let draws = anchor_draws(&pred);
+            for rack in 0..count {
+                let mass: f64 = (0..part.len())
+                    .filter(|&i| part[i] == rack)
+                    .map(|i| pred.prior_anchor[i] as f64)
+                    .sum();
+                let got = draws.iter().filter(|&&j| part[j] == rack).count() as f64;
+                let share = mass * k as f64;
+                assert!(
+                    got >= (share - 1e-3).floor() && got <= (share + 1e-3).ceil(),
+                    "{kind:?}, seed {seed}, part {rack}: {got} draws for mass {mass:.4}"
+                );
+            }
         }
+        // The K draws come in a random order: the first one is not always on the same rack.
+        let first_parts: std::collections::BTreeSet<usize> = (0..12)
+            .map(|seed| {
+                let pred = predictor.predict(&episode.observation, k, seed).unwrap();
+                parts(&pred.anchor_points_m)[pred.samples[0].anchor_index.unwrap()]
+            })
+            .collect();
+        assert!(
+            first_parts.len() >= 2,
+            "{kind:?}: the first draw always on part {first_parts:?}"
+        );
     }
-    // The K draws come in a random order: the first one is not always on the same rack.
-    let first_parts: std::collections::BTreeSet<usize> = (0..12)
-        .map(|seed| {
-            let pred = systematic.predict(&episode.observation, k, seed).unwrap();
-            parts(&pred.anchor_points_m)[pred.samples[0].anchor_index.unwrap()]
-        })
-        .collect();
-    assert!(
-        first_parts.len() >= 2,
-        "the first draw always on part {first_parts:?}"
-    );
 }

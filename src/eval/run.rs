@@ -234,13 +234,16 @@ impl EvalModel {
         )
     }
 
-    /// For a model that makes its p_B draws by systematic sampling over the anchor's parts
-    /// (`anchor_draws: Systematic`): the same weights with K independent draws, as in the paper
+    /// For a model that makes its p_B draws over the anchor's parts (`anchor_draws:
+    /// Systematic` or `PerPart`): the same weights with K independent draws, as in the paper
     /// (its "(independent draws)" ablation row); `None` otherwise.
     pub fn with_independent_draws(&self) -> Option<Self> {
         self.ablation(
             "independent draws",
-            |c| c.anchor_draws == Some(LatentDraws::Systematic),
+            |c| {
+                c.anchor_draws
+                    .is_some_and(|d| d != LatentDraws::Independent)
+            },
             |c| c.anchor_draws = None,
         )
     }

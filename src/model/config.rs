@@ -265,8 +265,14 @@ pub enum LatentDraws {
     /// multi-rack anchor the parts are the racks, found from the cloud by
     /// [`crate::geometry::cloud_parts::parts`]): each draw, the first included, is still
     /// distributed as p(z|X), but a part holding mass m gets ⌊mK⌋ or ⌈mK⌉ of the K draws, where
-    /// independent draws miss it with probability (1 − m)^K.
+    /// independent draws miss it with probability (1 − m)^K. The positions spread within a
+    /// part too, so the K draws hit more distinct points than independent ones.
     Systematic,
+    /// The number of draws per part made as [`Self::Systematic`] makes it, each draw
+    /// independent within its part ([`crate::model::systematic::per_part_draws`]): the same
+    /// guarantee per part, and a part's likeliest points repeated as independent draws repeat
+    /// them (fewer distinct points to decode and judge).
+    PerPart,
 }
 
 impl ModelConfig {
@@ -335,9 +341,10 @@ impl ModelConfig {
     /// 1-rack anchor at the 2-rack point count; validation scenes, seed 2000, 60 per rack
     /// count, mean success over K = 16: 0.945 → 0.986 on 1 rack, 0.976 → 0.980 on 2, 3 racks
     /// unchanged at 0.952, session 16), p_A is taken at its mode ([`LatentPick::Mode`]; p_B,
-    /// the rack, is still sampled), and the K draws of p_B are systematic over the anchor's
-    /// parts ([`LatentDraws::Systematic`]; validation scenes, seed 2000, 200 3-rack scenes:
-    /// coverage 0.960 → 0.967, within noise, each draw's distribution unchanged, session 18).
+    /// the rack, is still sampled), and the K draws of p_B are shared out over the anchor's
+    /// parts systematically, independent within a part ([`LatentDraws::PerPart`]; validation
+    /// scenes, seed 2000, 200 3-rack scenes: coverage 0.960 → 0.965, within noise, each draw's
+    /// distribution unchanged, session 18).
     /// (The first shipped run used the dual flow:
     /// `assets/cpu-equi-dual/taxposed.json`.)
     pub fn cpu_equi() -> Self {
@@ -362,7 +369,7 @@ impl ModelConfig {
             anchor_spacing_m: Some(CPU_EQUI_ANCHOR_SPACING_M),
             anchor_points_fewest: Some(points_anchor),
             prior_temperature: None,
-            anchor_draws: Some(LatentDraws::Systematic),
+            anchor_draws: Some(LatentDraws::PerPart),
             action_latent: Some(LatentPick::Mode),
             ..Self::cpu_default()
         }

@@ -33,6 +33,13 @@ pub fn sample_line(k: usize, episode: &Episode, sa: &SampleAnalysis) -> String {
     }
 }
 
+fn count_list(v: &[usize]) -> String {
+    v.iter()
+        .map(|c| c.to_string())
+        .collect::<Vec<_>>()
+        .join(" / ")
+}
+
 fn slash_list(v: &[f64]) -> String {
     v.iter()
         .map(|m| format!("{m:.2}"))
@@ -63,15 +70,10 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
                 names.join(", ")
             );
         }
-        let counts: Vec<String> = analysis
-            .samples_per_target
-            .iter()
-            .map(|c| c.to_string())
-            .collect();
         let _ = writeln!(
             s,
             "samples per target {}; coverage {}/{n} targets with a sample that lands on it\n",
-            counts.join(" / "),
+            count_list(&analysis.samples_per_target),
             analysis.targets_hit()
         );
         let _ = writeln!(
@@ -86,17 +88,13 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
         );
     }
     if !analysis.part_mass.is_empty() {
-        let counts: Vec<String> = analysis
-            .samples_per_part
-            .iter()
-            .map(|c| c.to_string())
-            .collect();
         let _ = writeln!(
             s,
-            "prior mass per anchor part (from the cloud alone) {} over {} parts; samples per part {}\n",
+            "prior mass per anchor part (from the cloud alone) {} over {} part{}; samples per part {}\n",
             slash_list(&analysis.part_mass),
             analysis.part_mass.len(),
-            counts.join(" / ")
+            if analysis.part_mass.len() == 1 { "" } else { "s" },
+            count_list(&analysis.samples_per_part)
         );
     }
     let judged: Vec<_> = analysis

@@ -73,8 +73,8 @@ pub struct EvalArgs {
     /// the learned prior as it is (same weights): the "(untempered prior)" rows.
     #[arg(long)]
     pub with_untempered_prior: bool,
-    /// Also evaluate each model that draws p_B systematically over the anchor's parts
-    /// (`anchor_draws: Systematic`) with K independent draws instead (same weights): the
+    /// Also evaluate each model that draws p_B over the anchor's parts (`anchor_draws:
+    /// Systematic` or `PerPart`) with K independent draws instead (same weights): the
     /// "(independent draws)" rows.
     #[arg(long)]
     pub with_independent_draws: bool,
