@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! ┌ scene + prior p(z|X) ┬ [latent sweep] ┬ sample k (distance | weights tabs) ┬ prior mass │ samples/target ┐
+//! │   (per anchor part instead of per target where no episode has targets)      │                           │
 //! ├ all K placements ────┴─ q(z|Y) (demos only) ──────────────┼ ε_R, ε_t per sample ─────────┤
 //! │                                                           │ success per sample           │
 //! └───────────────────────────────────────────────────────────┴ summary (text) [| sweep] ────┘
@@ -26,6 +27,9 @@ pub struct LayoutSpec {
     pub has_demo: bool,
     /// The run has a latent sweep (`--sweep`): its map sits beside the prior.
     pub sweep: bool,
+    /// Some episode has ground-truth targets: the bar charts are per target; without any, they
+    /// are per anchor part (found from the cloud alone), which needs no ground truth.
+    pub has_targets: bool,
 }
 
 /// The blueprint for a run.
@@ -100,16 +104,21 @@ pub fn blueprint(spec: &LayoutSpec) -> Blueprint {
     top.push(per_sample.into());
     let scenes = Vertical::new([Horizontal::new(top).into(), Horizontal::new(bottom).into()]);
 
+    let (mass, samples) = if spec.has_targets {
+        (
+            BarChartView::new("prior mass per target").with_origin(paths::METRIC_PRIOR_MASS),
+            BarChartView::new("samples per target").with_origin(paths::METRIC_SAMPLES_PER_TARGET),
+        )
+    } else {
+        (
+            BarChartView::new("prior mass per anchor part")
+                .with_origin(paths::METRIC_PRIOR_MASS_PER_PART),
+            BarChartView::new("samples per anchor part")
+                .with_origin(paths::METRIC_SAMPLES_PER_PART),
+        )
+    };
     let metrics = Vertical::new([
-        Horizontal::new([
-            BarChartView::new("prior mass per target")
-                .with_origin(paths::METRIC_PRIOR_MASS)
-                .into(),
-            BarChartView::new("samples per target")
-                .with_origin(paths::METRIC_SAMPLES_PER_TARGET)
-                .into(),
-        ])
-        .into(),
+        Horizontal::new([mass.into(), samples.into()]).into(),
         TimeSeriesView::new("per sample: ε_R (deg), ε_t (cm)")
             .with_origin("metrics/errors")
             .into(),

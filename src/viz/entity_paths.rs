@@ -61,6 +61,11 @@ pub const METRICS: &str = "metrics";
 pub const METRIC_PRIOR_MASS: &str = "metrics/prior_mass";
 /// `BarChart`: number of samples whose placement is nearest each target, in target order.
 pub const METRIC_SAMPLES_PER_TARGET: &str = "metrics/samples_per_target";
+/// `BarChart`: p(z_B|X) mass per part of the model's anchor (its racks, found from the cloud
+/// alone), bars in part order; no ground truth needed.
+pub const METRIC_PRIOR_MASS_PER_PART: &str = "metrics/prior_mass_per_part";
+/// `BarChart`: number of samples whose p_B lies in each anchor part, in part order.
+pub const METRIC_SAMPLES_PER_PART: &str = "metrics/samples_per_part";
 /// `Scalars` along `sample`: ε_R of sample k to its nearest target, degrees.
 pub const METRIC_ROTATION_ERROR_DEG: &str = "metrics/errors/rotation_deg";
 /// `Scalars` along `sample`: ε_t of sample k to its nearest target, centimetres (so it shares
@@ -311,6 +316,14 @@ pub const TABLE: &[(&str, &str)] = &[
     (
         METRIC_SAMPLES_PER_TARGET,
         "bar chart: samples per nearest target",
+    ),
+    (
+        METRIC_PRIOR_MASS_PER_PART,
+        "bar chart: prior mass per part of the model's anchor (its racks, found from the cloud alone; no ground truth needed)",
+    ),
+    (
+        METRIC_SAMPLES_PER_PART,
+        "bar chart: samples whose p_B lies in each anchor part",
     ),
     (
         METRIC_ROTATION_ERROR_DEG,

@@ -417,6 +417,22 @@ fn log_bar_charts(rec: &RecordingStream, analysis: &EpisodeAnalysis) -> Result<(
             &rerun::BarChart::new(counts).with_color(rerun::Color::from_rgb(78, 121, 167)),
         )?;
     }
+    if !analysis.part_mass.is_empty() {
+        rec.log(
+            paths::METRIC_PRIOR_MASS_PER_PART,
+            &rerun::BarChart::new(analysis.part_mass.clone())
+                .with_color(rerun::Color::from_rgb(253, 231, 37)),
+        )?;
+        let counts: Vec<f64> = analysis
+            .samples_per_part
+            .iter()
+            .map(|&n| n as f64)
+            .collect();
+        rec.log(
+            paths::METRIC_SAMPLES_PER_PART,
+            &rerun::BarChart::new(counts).with_color(rerun::Color::from_rgb(78, 121, 167)),
+        )?;
+    }
     Ok(())
 }
 

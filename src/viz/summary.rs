@@ -114,7 +114,10 @@ pub fn markdown(episode: &Episode, prediction: &Prediction, analysis: &EpisodeAn
         let outcome = analysis.samples[top]
             .verdict
             .as_ref()
-            .map_or("not judged", |v| if v.success { "hangs" } else { "fails" });
+            .map_or(
+                "is not judged",
+                |v| if v.success { "hangs" } else { "fails" },
+            );
         let _ = writeln!(
             s,
             "**ranked first (observation only): sample {top}, which {outcome}**; order by {}: {}\n",

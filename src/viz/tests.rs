@@ -294,6 +294,9 @@ fn no_targets_no_oracle_still_logs() {
     let rb = record(&ep, &pred, &a);
     assert!(rb.entities().contains(&paths::sample_placement(2)));
     assert!(!rb.entities().contains(paths::METRIC_PRIOR_MASS));
+    // The per-part charts need no targets.
+    assert!(rb.entities().contains(paths::METRIC_PRIOR_MASS_PER_PART));
+    assert!(rb.entities().contains(paths::METRIC_SAMPLES_PER_PART));
     let r = EpisodeReport::new(&ep, &pred, &a, Default::default());
     let v = serde_json::to_value(&r).unwrap();
     assert!(v["coverage"].is_null());
@@ -326,6 +329,7 @@ fn save_is_atomic_and_reads_back() {
         samples: 4,
         has_demo: false,
         sweep: false,
+        has_targets: true,
     })
     .unwrap();
     assert!(!target.exists(), "target must not appear before finish");

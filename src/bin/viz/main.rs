@@ -54,7 +54,7 @@ fn run() -> Result<ExitCode> {
     if wrote_any {
         recording.send_blueprint(&pipeline::layout(
             config.samples,
-            result.has_demo,
+            &result,
             config.sweep.is_some(),
         ))?;
         let finished = recording.finish()?;

@@ -54,6 +54,8 @@ pub struct RunResult {
     pub timing: Timing,
     /// Some episode had a demo.
     pub has_demo: bool,
+    /// Some episode had ground-truth targets.
+    pub has_targets: bool,
 }
 
 struct Loaded {
@@ -119,71 +121,77 @@ pub fn run(
         });
 
         // Oracle + logger: in arrival order, which is input order (one loader, one model stage).
-        let logger = scope.spawn(
-            move || -> Result<(Vec<EpisodeReport>, Timing, bool, Vec<InputError>)> {
-                let mut reports = Vec::new();
-                let mut timing = Timing::default();
-                let mut has_demo = false;
-                let mut errors = Vec::new();
-                let mut logged = 0usize;
-                for mut item in log_rx {
-                    stages.judge(&item.episode, &mut item.predicted);
-                    let t = Instant::now();
-                    let mut analysis = EpisodeAnalysis::new(
+        let logger = scope.spawn(move || -> Result<RunResult> {
+            let mut reports = Vec::new();
+            let mut timing = Timing::default();
+            let mut has_demo = false;
+            let mut has_targets = false;
+            let mut errors = Vec::new();
+            let mut logged = 0usize;
+            for mut item in log_rx {
+                stages.judge(&item.episode, &mut item.predicted);
+                let t = Instant::now();
+                let mut analysis = EpisodeAnalysis::new(
+                    &item.episode,
+                    &item.predicted.prediction,
+                    &item.predicted.verdicts,
+                );
+                analysis.sweep = item.predicted.sweep.as_ref().map(|sw| {
+                    SweepAnalysis::new(
                         &item.episode,
                         &item.predicted.prediction,
-                        &item.predicted.verdicts,
+                        sw,
+                        &item.predicted.sweep_verdicts,
+                    )
+                });
+                if let Err(e) = log_episode(
+                    stream,
+                    logged,
+                    &item.episode,
+                    &item.predicted.prediction,
+                    &analysis,
+                ) {
+                    let e = anyhow::Error::from(e).context(format!("episode {}", item.index));
+                    report_error(
+                        &mut errors,
+                        &Input::Episode(item.episode.source.clone()),
+                        &e,
                     );
-                    analysis.sweep = item.predicted.sweep.as_ref().map(|sw| {
-                        SweepAnalysis::new(
-                            &item.episode,
-                            &item.predicted.prediction,
-                            sw,
-                            &item.predicted.sweep_verdicts,
-                        )
-                    });
-                    if let Err(e) = log_episode(
-                        stream,
-                        logged,
-                        &item.episode,
-                        &item.predicted.prediction,
-                        &analysis,
-                    ) {
-                        let e = anyhow::Error::from(e).context(format!("episode {}", item.index));
-                        report_error(
-                            &mut errors,
-                            &Input::Episode(item.episode.source.clone()),
-                            &e,
-                        );
-                        continue;
-                    }
-                    logged += 1;
-                    has_demo |= item.predicted.prediction.posterior.is_some();
-                    let pt = item.predicted.prediction.timing;
-                    let mut et = Timing {
-                        model_load: 0.0,
-                        load: item.load_ms,
-                        prepare: pt.prepare_ms,
-                        prior: pt.prior_ms,
-                        decode: pt.decode_ms,
-                        oracle: item.predicted.oracle_ms,
-                        sweep: analysis.sweep.as_ref().map_or(0.0, |sw| sw.wall_ms),
-                        log: ms(t),
-                        total: 0.0,
-                    };
-                    et.total =
-                        et.load + et.prepare + et.prior + et.decode + et.oracle + et.sweep + et.log;
-                    timing.add(&et);
-                    reports.push(EpisodeReport::new(
-                        &item.episode,
-                        &item.predicted.prediction,
-                        &analysis,
-                        et,
-                    ));
+                    continue;
                 }
-                Ok((reports, timing, has_demo, errors))
-            },
-        );
+                logged += 1;
+                has_demo |= item.predicted.prediction.posterior.is_some();
+                has_targets |= !item.episode.targets.is_empty();
+                let pt = item.predicted.prediction.timing;
+                let mut et = Timing {
+                    model_load: 0.0,
+                    load: item.load_ms,
+                    prepare: pt.prepare_ms,
+                    prior: pt.prior_ms,
+                    decode: pt.decode_ms,
+                    oracle: item.predicted.oracle_ms,
+                    sweep: analysis.sweep.as_ref().map_or(0.0, |sw| sw.wall_ms),
+                    log: ms(t),
+                    total: 0.0,
+                };
+                et.total =
+                    et.load + et.prepare + et.prior + et.decode + et.oracle + et.sweep + et.log;
+                timing.add(&et);
+                reports.push(EpisodeReport::new(
+                    &item.episode,
+                    &item.predicted.prediction,
+                    &analysis,
+                    et,
+                ));
+            }
+            Ok(RunResult {
+                episodes: reports,
+                errors,
+                timing,
+                has_demo,
+                has_targets,
+            })
+        });
 
         // Model stage, on this thread.
         let mut errors = Vec::new();
@@ -221,24 +229,21 @@ pub fn run(
             }
         }
         drop(log_tx);
-        let (episodes, timing, has_demo, log_errors) = logger
+        let logged = logger
             .join()
             .map_err(|_| anyhow::anyhow!("the logger thread panicked"))??;
-        errors.extend(log_errors);
-        Ok(RunResult {
-            episodes,
-            errors,
-            timing,
-            has_demo,
-        })
+        // The model stage's errors first, then the logger's.
+        errors.extend(logged.errors);
+        Ok(RunResult { errors, ..logged })
     })
 }
 
 /// The layout for a run with K samples.
-pub fn layout(samples: usize, has_demo: bool, sweep: bool) -> LayoutSpec {
+pub fn layout(samples: usize, result: &RunResult, sweep: bool) -> LayoutSpec {
     LayoutSpec {
         samples,
-        has_demo,
+        has_demo: result.has_demo,
         sweep,
+        has_targets: result.has_targets,
     }
 }
