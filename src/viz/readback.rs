@@ -1,6 +1,7 @@
 //! Reading a `viz` recording back with Rerun's own decoder (`re_log_encoding`), for tests and
 //! tools: which entities exist, and the values of a component per row with its `episode` and
-//! `sample` times. Only the recording store is read (the blueprint store is skipped).
+//! `sample` times. The blueprint store is kept apart: only its values' text is offered, to check
+//! which views the embedded layout names.
 
 use super::entity_paths as paths;
 use rerun::external::arrow::array::Array as _;
@@ -33,6 +34,8 @@ pub type RowTime = (Option<i64>, Option<i64>);
 /// The recording's chunks (recording store only), in file order.
 pub struct Readback {
     chunks: Vec<Chunk>,
+    /// The blueprint store's chunks (the embedded layout), in file order.
+    blueprint_chunks: Vec<Chunk>,
     /// Number of blueprint messages seen (the embedded layout).
     pub blueprint_messages: usize,
     /// Number of distinct recording stores in the file.
@@ -56,24 +59,26 @@ impl Readback {
     /// From decoded messages (e.g. a memory sink's `take()`).
     pub fn from_msgs(msgs: Vec<LogMsg>) -> Result<Self, ReadbackError> {
         let mut chunks = Vec::new();
+        let mut blueprint_chunks = Vec::new();
         let mut blueprint_messages = 0;
         let mut stores = BTreeSet::new();
         for msg in msgs {
             let LogMsg::ArrowMsg(store_id, arrow_msg) = msg else {
                 continue;
             };
+            let chunk = Chunk::from_arrow_msg(&arrow_msg)
+                .map_err(|e| ReadbackError::Decode(e.to_string()))?;
             if store_id.kind() != StoreKind::Recording {
                 blueprint_messages += 1;
+                blueprint_chunks.push(chunk);
                 continue;
             }
             stores.insert(format!("{store_id:?}"));
-            chunks.push(
-                Chunk::from_arrow_msg(&arrow_msg)
-                    .map_err(|e| ReadbackError::Decode(e.to_string()))?,
-            );
+            chunks.push(chunk);
         }
         Ok(Self {
             chunks,
+            blueprint_chunks,
             blueprint_messages,
             recordings: stores.len(),
         })
@@ -178,6 +183,23 @@ impl Readback {
             }
         }
         out.sort();
+        out
+    }
+
+    /// Every value in the embedded layout (view names, origins, contents), in arrow's debug
+    /// form, one string per row and component: what a test searches for a view's origin.
+    pub fn blueprint_values(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for c in &self.blueprint_chunks {
+            for (_, column) in c.components().iter() {
+                let list = &column.list_array;
+                for row in 0..list.len() {
+                    if !list.is_null(row) {
+                        out.push(format!("{:?}", list.value(row)));
+                    }
+                }
+            }
+        }
         out
     }
 

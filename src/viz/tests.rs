@@ -397,3 +397,33 @@ fn the_push_is_logged_before_and_after_with_how_far_it_moved() {
     assert!((push.moved_m - 0.004).abs() < 1e-12);
     assert!(report.samples[1].push.is_none());
 }
+
+#[test]
+fn the_layout_shows_the_per_part_charts_where_no_episode_has_targets() {
+    use super::output::Output;
+    let dir = tempfile::tempdir().unwrap();
+    let (ep, pred) = synthetic(4);
+    let a = EpisodeAnalysis::new(&ep, &pred, &verdicts(4));
+    let origins_with = |has_targets: bool| {
+        let target = dir.path().join(format!("layout-{has_targets}.rrd"));
+        let rec = Recording::open(&Output::Save(target.clone()), "layout").unwrap();
+        super::log_episode(rec.stream(), 0, &ep, &pred, &a).unwrap();
+        rec.send_blueprint(&super::LayoutSpec {
+            samples: 4,
+            has_demo: false,
+            sweep: false,
+            has_targets,
+        })
+        .unwrap();
+        rec.finish().unwrap();
+        let values = Readback::from_file(&target).unwrap().blueprint_values();
+        let names = |path: &str| values.iter().any(|v| v.contains(path));
+        (
+            names(paths::METRIC_PRIOR_MASS_PER_PART),
+            names(paths::METRIC_SAMPLES_PER_PART),
+            names(paths::METRIC_SAMPLES_PER_TARGET),
+        )
+    };
+    assert_eq!(origins_with(true), (false, false, true));
+    assert_eq!(origins_with(false), (true, true, false));
+}
