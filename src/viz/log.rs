@@ -399,41 +399,34 @@ fn log_all_placements(
 }
 
 fn log_bar_charts(rec: &RecordingStream, analysis: &EpisodeAnalysis) -> Result<(), LogError> {
-    if !analysis.target_mass.is_empty() {
-        rec.log(
-            paths::METRIC_PRIOR_MASS,
-            &rerun::BarChart::new(analysis.target_mass.clone())
-                .with_color(rerun::Color::from_rgb(253, 231, 37)),
-        )?;
-    }
-    if !analysis.samples_per_target.is_empty() {
-        let counts: Vec<f64> = analysis
-            .samples_per_target
-            .iter()
-            .map(|&n| n as f64)
-            .collect();
-        rec.log(
-            paths::METRIC_SAMPLES_PER_TARGET,
-            &rerun::BarChart::new(counts).with_color(rerun::Color::from_rgb(78, 121, 167)),
-        )?;
-    }
-    if !analysis.part_mass.is_empty() {
-        rec.log(
-            paths::METRIC_PRIOR_MASS_PER_PART,
-            &rerun::BarChart::new(analysis.part_mass.clone())
-                .with_color(rerun::Color::from_rgb(253, 231, 37)),
-        )?;
-        let counts: Vec<f64> = analysis
-            .samples_per_part
-            .iter()
-            .map(|&n| n as f64)
-            .collect();
-        rec.log(
-            paths::METRIC_SAMPLES_PER_PART,
-            &rerun::BarChart::new(counts).with_color(rerun::Color::from_rgb(78, 121, 167)),
-        )?;
-    }
-    Ok(())
+    // The prior's mass in the prior's colour, sample counts in blue; each chart where it has bars.
+    let mass_chart = |path: &str, mass: &[f64]| -> Result<(), LogError> {
+        if !mass.is_empty() {
+            rec.log(
+                path,
+                &rerun::BarChart::new(mass.to_vec())
+                    .with_color(rerun::Color::from_rgb(253, 231, 37)),
+            )?;
+        }
+        Ok(())
+    };
+    let count_chart = |path: &str, counts: &[usize]| -> Result<(), LogError> {
+        if !counts.is_empty() {
+            let counts: Vec<f64> = counts.iter().map(|&n| n as f64).collect();
+            rec.log(
+                path,
+                &rerun::BarChart::new(counts).with_color(rerun::Color::from_rgb(78, 121, 167)),
+            )?;
+        }
+        Ok(())
+    };
+    mass_chart(paths::METRIC_PRIOR_MASS, &analysis.target_mass)?;
+    count_chart(
+        paths::METRIC_SAMPLES_PER_TARGET,
+        &analysis.samples_per_target,
+    )?;
+    mass_chart(paths::METRIC_PRIOR_MASS_PER_PART, &analysis.part_mass)?;
+    count_chart(paths::METRIC_SAMPLES_PER_PART, &analysis.samples_per_part)
 }
 
 /// Lines from each of the `n` highest-weight points to its corresponding point.
