@@ -467,8 +467,8 @@ impl Predictor {
         })
     }
 
-    /// K cross-poses for one observation: p(z|X) once, K draws (hard Gumbel samples, or for
-    /// p_B systematic ones where `anchor_draws` says so), the decoder batched
+    /// K cross-poses for one observation: p(z|X) once, K draws (hard Gumbel samples; for p_B
+    /// shared out over the anchor's parts where `anchor_draws` says so), the decoder batched
     /// over K. Deterministic for `seed`. Everything returned is in the observation's world
     /// frame.
     pub fn predict(
@@ -502,8 +502,8 @@ impl Predictor {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let action_mode = self.config.action_latent == Some(LatentPick::Mode);
         let action_argmax = arg_max(&prior_action);
-        // The K hard Gumbel draws of (p_A, p_B), as indices: `gumbel_hard`'s picks, without
-        // its gradient tensors.
+        // The K draws of (p_A, p_B), as indices: `gumbel_hard`'s picks, without its gradient
+        // tensors, or for p_B the draws over the anchor's parts (`anchor_draws`).
         let picks: Option<Vec<(usize, usize)>> = prior.map(|(la, lb)| {
             let (la, lb) = (self.tempered(to_host(la)), self.tempered(to_host(lb)));
             // The noise is drawn either way, so p_B's draws do not depend on how p_A is picked,

@@ -494,9 +494,9 @@ impl ModelConfig {
     /// Whether weights trained with `other` load into this configuration and mean the same
     /// network: every field but the name and the recipe-only ones (`pose_loss`, `push_out`,
     /// `anchor_flow`, `action_latent`, `anchor_spacing_m`, `anchor_points_fewest`,
-    /// `prior_temperature`, `anchor_draws`, `refiner`), which change the loss, the Procrustes pairs or the
-    /// inference pre- and post-processing and no tensor's shape or role. Used by `train --init`
-    /// to fine-tune with another recipe.
+    /// `prior_temperature`, `anchor_draws`, `refiner`), which change the loss, the Procrustes
+    /// pairs or the inference pre- and post-processing and no tensor's shape or role. Used by
+    /// `train --init` to fine-tune with another recipe.
     pub fn same_network_as(&self, other: &ModelConfig) -> bool {
         let mut recipe_free = other.clone();
         recipe_free.name.clone_from(&self.name);

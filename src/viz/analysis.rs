@@ -181,9 +181,15 @@ fn target_mass(episode: &Episode, prediction: &Prediction) -> Vec<f64> {
     else {
         return Vec::new();
     };
-    let mut mass = vec![0.0f64; episode.targets.len()];
-    for (&i, &p) in assign.iter().zip(&prediction.prior_anchor) {
-        mass[i] += p as f64;
+    mass_per_group(&assign, &prediction.prior_anchor, episode.targets.len())
+}
+
+/// `[groups]` the summed probability of the points in each group; `group[i]` is point i's
+/// group (below `groups`), `prob[i]` its probability.
+fn mass_per_group(group: &[usize], prob: &[f32], groups: usize) -> Vec<f64> {
+    let mut mass = vec![0.0f64; groups];
+    for (&g, &p) in group.iter().zip(prob) {
+        mass[g] += p as f64;
     }
     mass
 }
@@ -198,10 +204,7 @@ fn part_mass(prediction: &Prediction) -> (Vec<f64>, Vec<usize>) {
     }
     let part = parts(&prediction.anchor_points_m);
     let count = part.iter().max().map_or(0, |&p| p + 1);
-    let mut mass = vec![0.0f64; count];
-    for (&i, &p) in part.iter().zip(&prediction.prior_anchor) {
-        mass[i] += p as f64;
-    }
+    let mass = mass_per_group(&part, &prediction.prior_anchor, count);
     let mut samples = vec![0usize; count];
     for j in prediction.samples.iter().filter_map(|s| s.anchor_index) {
         if let Some(&i) = part.get(j) {

@@ -98,6 +98,10 @@ pub struct EvalArgs {
     pub quiet: bool,
 }
 
+/// An ablation row of a model: the same weights under another inference setting, `None`
+/// where its configuration has nothing to ablate.
+type AblationRow = fn(&EvalModel) -> Option<EvalModel>;
+
 pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let paths = if args.models.is_empty() {
         vec![Predictor::default_weights()]
@@ -147,43 +151,29 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         } else {
             None
         };
-        let action_mode = if args.with_action_mode {
-            model.with_action_mode()
-        } else {
-            None
-        };
-        let sampled_action = if args.with_sampled_action {
-            model.with_sampled_action()
-        } else {
-            None
-        };
-        let fixed_anchor = if args.with_fixed_anchor_points {
-            model.with_fixed_anchor_points()
-        } else {
-            None
-        };
-        let spacing_only = if args.with_spacing_only {
-            model.with_spacing_only()
-        } else {
-            None
-        };
-        let untempered = if args.with_untempered_prior {
-            model.with_untempered_prior()
-        } else {
-            None
-        };
-        let independent = if args.with_independent_draws {
-            model.with_independent_draws()
-        } else {
-            None
-        };
+        // The same weights under another inference setting, each row behind its flag, in
+        // table order (each is `None` where the model's configuration has nothing to ablate).
+        let inference_rows: [(bool, AblationRow); 6] = [
+            (args.with_action_mode, EvalModel::with_action_mode),
+            (args.with_sampled_action, EvalModel::with_sampled_action),
+            (
+                args.with_fixed_anchor_points,
+                EvalModel::with_fixed_anchor_points,
+            ),
+            (args.with_spacing_only, EvalModel::with_spacing_only),
+            (args.with_untempered_prior, EvalModel::with_untempered_prior),
+            (
+                args.with_independent_draws,
+                EvalModel::with_independent_draws,
+            ),
+        ];
+        let inference_ablations: Vec<EvalModel> = inference_rows
+            .into_iter()
+            .filter(|&(asked, _)| asked)
+            .filter_map(|(_, row)| row(&model))
+            .collect();
         models.push(model);
-        models.extend(action_mode);
-        models.extend(sampled_action);
-        models.extend(fixed_anchor);
-        models.extend(spacing_only);
-        models.extend(untempered);
-        models.extend(independent);
+        models.extend(inference_ablations);
         models.extend(uniform);
         models.extend(ablations);
         models.extend(unrefined);
