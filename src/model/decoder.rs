@@ -13,6 +13,7 @@
 use super::config::{ModelConfig, PointWeights};
 use super::dgcnn::Dgcnn;
 use super::layers::Mlp;
+use super::matmul::matmul;
 use super::transformer::CrossTransformer;
 use super::vn_embedding::VnEmbedding;
 use burn::prelude::*;
@@ -77,7 +78,7 @@ fn embed(
 /// free vector (metres) without a frame.
 pub(crate) fn residual(coefficients: Tensor<3>, frame: Option<Tensor<3>>, scale: f64) -> Tensor<3> {
     match frame {
-        Some(f) => coefficients.matmul(f.swap_dims(1, 2)).div_scalar(scale),
+        Some(f) => matmul(coefficients, f.swap_dims(1, 2)).div_scalar(scale),
         None => coefficients,
     }
 }
@@ -163,8 +164,8 @@ impl Decoder {
         );
         let ha = self.head_action.forward(ea + ta);
         let hb = self.head_anchor.forward(eb + tb);
-        let corr_a = sa.matmul(anchor.points.clone()) - action.points.clone();
-        let corr_b = sb.matmul(action.points.clone()) - anchor.points.clone();
+        let corr_a = matmul(sa, anchor.points.clone()) - action.points.clone();
+        let corr_b = matmul(sb, action.points.clone()) - anchor.points.clone();
         // The action's residual lies on the anchor, so it turns with the anchor's frame, and
         // the other way round.
         let flow_action = corr_a + residual(ha.clone().narrow(2, 0, 3), frame_b, self.scale);

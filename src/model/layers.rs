@@ -1,6 +1,8 @@
 //! Small building blocks: per-point MLPs (with or without BatchNorm), the reference
 //! LayerNorm, and host/tensor conversion helpers.
 
+use super::layer_norm_rows::layer_norm_rows;
+use super::matmul::linear;
 use burn::module::Param;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig};
 use burn::prelude::*;
@@ -56,7 +58,7 @@ impl ConvBnRelu {
         let dims = x.dims();
         let c_in = dims[D - 1];
         let rows = x.shape().num_elements() / c_in.max(1);
-        let h = self.linear.forward(x.reshape([rows, c_in]));
+        let h = linear(&self.linear, x.reshape([rows, c_in]));
         let c_out = h.dims()[1];
         let h = relu(batch_norm_rows(&self.norm, h));
         let mut out = dims;
@@ -160,7 +162,7 @@ impl Mlp {
     pub fn forward<const D: usize>(&self, mut x: Tensor<D>) -> Tensor<D> {
         let last = self.layers.len().saturating_sub(1);
         for (i, l) in self.layers.iter().enumerate() {
-            x = l.forward(x);
+            x = linear(l, x);
             if i < last {
                 x = relu(x);
             }
@@ -190,11 +192,7 @@ impl RefLayerNorm {
 
     /// `[B, L, C] → [B, L, C]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let (var, mean) = x.clone().var_mean(2);
-        let std = var.sqrt().add_scalar(1e-6);
-        let y = (x - mean) / std;
-        y * self.gamma.val().unsqueeze_dims::<3>(&[0, 1])
-            + self.beta.val().unsqueeze_dims::<3>(&[0, 1])
+        layer_norm_rows(x, self.gamma.val(), self.beta.val())
     }
 }
 

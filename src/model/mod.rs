@@ -14,8 +14,10 @@ pub mod fast_exp;
 pub mod gumbel;
 pub mod init;
 pub mod knn;
+pub mod layer_norm_rows;
 pub mod layers;
 pub mod losses;
+pub mod matmul;
 pub mod network;
 pub mod prior;
 pub mod procrustes;
@@ -28,6 +30,7 @@ pub mod transformer;
 pub mod vector_neurons;
 pub mod vn_edge_mean;
 pub mod vn_embedding;
+pub mod vn_leaky_rows;
 
 pub use config::{ModelConfig, Variant};
 pub use error::ModelError;

@@ -4,6 +4,7 @@
 //! The decoder's cross-attention weights, averaged over heads, are the soft correspondence.
 
 use super::layers::RefLayerNorm;
+use super::matmul::{linear, matmul};
 use super::softmax_rows::{is_flex, softmax_last};
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
@@ -54,17 +55,17 @@ impl Attention {
         weights: bool,
     ) -> (Tensor<3>, Option<Tensor<3>>) {
         let [b, lq, w] = query.dims();
-        let q = self.split(self.query.forward(query));
-        let k = self.split(self.key.forward(context.clone()));
-        let v = self.split(self.value.forward(context));
+        let q = self.split(linear(&self.query, query));
+        let k = self.split(linear(&self.key, context.clone()));
+        let v = self.split(linear(&self.value, context));
         // On Flex the scores go through the fused softmax ([`softmax_last`]): under autodiff
         // burn's `attention` falls back to composed ops anyway, and without it burn's kernel
         // calls libm's exp per score (a tenth of the inference time), where ours vectorises.
         let (ctx, avg) = if weights || is_flex(&q) {
             let dh = (w / self.heads) as f64;
-            let scores = q.matmul(k.swap_dims(2, 3)).div_scalar(dh.sqrt());
+            let scores = matmul(q, k.swap_dims(2, 3)).div_scalar(dh.sqrt());
             let att = softmax_last(scores);
-            let ctx = att.clone().matmul(v);
+            let ctx = matmul(att.clone(), v);
             let lk = att.dims()[3];
             (ctx, weights.then(|| att.mean_dim(1).reshape([b, lq, lk])))
         } else {
@@ -74,7 +75,7 @@ impl Attention {
             )
         };
         let ctx = ctx.swap_dims(1, 2).reshape([b, lq, w]);
-        (self.output.forward(ctx), avg)
+        (linear(&self.output, ctx), avg)
     }
 }
 
@@ -98,7 +99,7 @@ impl FeedForward {
 
     /// `[B, L, W] → [B, L, W]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        self.outer.forward(relu(self.inner.forward(x)))
+        linear(&self.outer, relu(linear(&self.inner, x)))
     }
 }
 

@@ -7,11 +7,13 @@
 //! preserving leaky ReLU, means), and the first edge convolution's cross product makes the
 //! network SO(3)- and not O(3)-equivariant: a mirrored input is not the mirrored output.
 
+use super::matmul::{linear, matmul};
 use burn::module::Param;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
 use super::vn_edge_mean::{edge_mean_points, edge_mean_split, EdgeGraph};
+use super::vn_leaky_rows::leaky_rows;
 
 /// Added to ‖d‖² in the leaky ReLU so a zero direction stays finite.
 const DIRECTION_EPS: f64 = 1e-6;
@@ -39,7 +41,7 @@ impl VnLinear {
         let dims = x.dims();
         let c_in = dims[D - 1];
         let rows = x.shape().num_elements() / c_in.max(1);
-        let h = self.linear.forward(x.reshape([rows, c_in]));
+        let h = linear(&self.linear, x.reshape([rows, c_in]));
         let mut out = dims;
         out[D - 1] = h.dims()[1];
         h.reshape(out)
@@ -80,9 +82,7 @@ impl VnLeaky {
 
     /// `[.., 3, C_in] → [.., 3, C_out]` (vector axis second to last).
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        let e = self.linear.forward(x);
-        let c = self.channels;
-        vn_leaky_relu(e.clone().narrow(D - 1, 0, c), e.narrow(D - 1, c, c), D - 2)
+        leaky_rows(self.linear.forward(x))
     }
 
     /// The block on `[local_p, global]` for every point p without forming the concatenation:
@@ -94,17 +94,11 @@ impl VnLeaky {
         let c_g = global.dims()[2];
         let w = self.linear.linear.weight.val();
         let c2 = w.dims()[1];
-        let e_l = local
-            .reshape([b * n * 3, c_l])
-            .matmul(w.clone().narrow(0, 0, c_l))
+        let e_l = matmul(local.reshape([b * n * 3, c_l]), w.clone().narrow(0, 0, c_l))
             .reshape([b, n, 3, c2]);
-        let e_g = global
-            .reshape([b * 3, c_g])
-            .matmul(w.narrow(0, c_l, c_g))
-            .reshape([b, 1, 3, c2]);
-        let e = e_l + e_g;
-        let c = self.channels;
-        vn_leaky_relu(e.clone().narrow(3, 0, c), e.narrow(3, c, c), 2)
+        let e_g =
+            matmul(global.reshape([b * 3, c_g]), w.narrow(0, c_l, c_g)).reshape([b, 1, 3, c2]);
+        leaky_rows(e_l + e_g)
     }
 }
 

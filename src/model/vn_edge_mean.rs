@@ -214,12 +214,12 @@ fn host_graph(g: &EdgeGraph) -> HostGraph {
 }
 
 /// A contiguous f32 tensor of `shape` from `values`.
-fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
+pub(super) fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
 
 /// The tensor's values, contiguous, as f32 (copied only when strided).
-fn values(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
+pub(super) fn values(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
     match t.as_slice::<f32>() {
         Some(s) => std::borrow::Cow::Borrowed(s),
         None => {
@@ -261,7 +261,7 @@ fn leaky_backward(q: [f32; 3], d: [f32; 3], g: [f32; 3]) -> ([f32; 3], [f32; 3])
 /// One edge's leaky ReLU, accumulated: `e` `[3, 2C]` (C features, then C directions) →
 /// `acc[v·C + ch] += out_v` for each channel. Written over channel slices so it vectorises.
 #[inline(always)]
-fn accumulate_leaky(e: &[f32], acc: &mut [f32]) {
+pub(super) fn accumulate_leaky(e: &[f32], acc: &mut [f32]) {
     let c2 = e.len() / 3;
     let c = c2 / 2;
     let (e0, rest) = e.split_at(c2);
@@ -282,7 +282,7 @@ fn accumulate_leaky(e: &[f32], acc: &mut [f32]) {
 /// One edge's leaky-ReLU backward: `e` `[3, 2C]`, the output gradient `go` `[3, C]` times
 /// `scale` → the edge gradient `ge` `[3, 2C]` (overwritten).
 #[inline(always)]
-fn edge_gradient(e: &[f32], go: &[f32], scale: f32, ge: &mut [f32]) {
+pub(super) fn edge_gradient(e: &[f32], go: &[f32], scale: f32, ge: &mut [f32]) {
     let c2 = e.len() / 3;
     let c = c2 / 2;
     let (e0, rest) = e.split_at(c2);

@@ -8,6 +8,7 @@
 
 use super::knn::knn_indices;
 use super::layers::{to_host_ref, Mlp};
+use super::matmul::matmul;
 use super::vector_neurons::{VnEdge, VnLeaky, VnLinear, VnPointEdge};
 use super::vn_edge_mean::EdgeGraph;
 use burn::prelude::*;
@@ -94,11 +95,11 @@ impl VnEmbedding {
             .forward(self.frame_hidden.forward(pooled))
             .reshape([b, 3, 3]);
         // [B, N, C2, 3] × [B, 3, 3]: every channel's coordinates in the frame.
-        let inv = v
-            .swap_dims(2, 3)
-            .reshape([b, n * c2, 3])
-            .matmul(frame.clone())
-            .reshape([b, n, c2 * 3]);
+        let inv = matmul(v.swap_dims(2, 3).reshape([b, n * c2, 3]), frame.clone()).reshape([
+            b,
+            n,
+            c2 * 3,
+        ]);
         let inv = match extra {
             Some(e) if self.extra > 0 => Tensor::cat(vec![inv, e], 2),
             _ => inv,
