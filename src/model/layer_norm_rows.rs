@@ -10,7 +10,7 @@
 //! count). On Flex (with or without autodiff) the kernel runs; elsewhere the composed ops do.
 //! Tested against them in value and gradient.
 
-use super::vn_edge_mean::{flex_tensor, values};
+use super::layers::{flex_tensor, flex_values};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -94,8 +94,8 @@ fn mean_std(r: &[f32]) -> (f32, f32) {
 }
 
 fn forward(x: &FlexTensor, gamma: &FlexTensor, beta: &FlexTensor) -> (FlexTensor, RowStats) {
-    let xs = values(x);
-    let (g, b) = (values(gamma), values(beta));
+    let xs = flex_values(x);
+    let (g, b) = (flex_values(gamma), flex_values(beta));
     let c = g.len();
     let mut out = vec![0.0f32; xs.len()];
     let mut stats: RowStats = vec![(0.0, 0.0); xs.len() / c];
@@ -125,7 +125,7 @@ impl Backward<Flex, 3> for LayerNormBackward {
         let grad = grads.consume::<Flex>(&ops.node);
         let [node_x, node_gamma, node_beta] = ops.parents;
         let (x, gamma, stats) = ops.state;
-        let (xs, gs, gam) = (values(&x), values(&grad), values(&gamma));
+        let (xs, gs, gam) = (flex_values(&x), flex_values(&grad), flex_values(&gamma));
         let c = gam.len();
         let cf = c as f32;
         // dγ and dβ: partial sums over fixed blocks of rows, added in block order.

@@ -3,6 +3,7 @@
 
 use super::layer_norm_rows::layer_norm_rows;
 use super::matmul::linear;
+use burn::backend::flex::FlexTensor;
 use burn::module::Param;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig};
 use burn::prelude::*;
@@ -32,6 +33,23 @@ pub fn to_host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 /// The tensor's values on the host as f32 without consuming it.
 pub fn to_host_ref<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
     t.to_data().iter::<f32>().collect()
+}
+
+/// A contiguous f32 Flex tensor of `shape` from `values` (row-major), as the fused kernels
+/// return their results.
+pub(crate) fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+/// A Flex tensor's values, contiguous, as f32 (copied only when strided), as the fused kernels
+/// read their inputs.
+pub(crate) fn flex_values(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
+    match t.as_slice::<f32>() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => {
+            std::borrow::Cow::Owned(t.to_contiguous().as_slice::<f32>().unwrap_or(&[]).to_vec())
+        }
+    }
 }
 
 /// Linear (no bias) + BatchNorm + ReLU on `[.., C_in]`, the 1×1 conv block of DGCNN and

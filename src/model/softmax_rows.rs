@@ -19,6 +19,7 @@ use burn::tensor::activation::softmax;
 use rayon::prelude::*;
 
 use super::fast_exp::exp_f32;
+use super::layers::{flex_tensor, flex_values};
 
 /// Softmax over the last dimension of `x` (any shape `[.., L]`).
 pub fn softmax_last<const D: usize>(x: Tensor<D>) -> Tensor<D> {
@@ -59,18 +60,8 @@ fn fused<const D: usize>(x: &Tensor<D>) -> Option<Tensor<D>> {
     None
 }
 
-/// The tensor's values, contiguous (copied only when strided).
-fn values(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
-    match t.as_slice::<f32>() {
-        Some(s) => std::borrow::Cow::Borrowed(s),
-        None => {
-            std::borrow::Cow::Owned(t.to_contiguous().as_slice::<f32>().unwrap_or(&[]).to_vec())
-        }
-    }
-}
-
 fn forward(x: &FlexTensor, row: usize) -> FlexTensor {
-    let xs = values(x);
+    let xs = flex_values(x);
     let mut out = vec![0.0f32; xs.len()];
     out.par_chunks_mut(row.max(1))
         .zip(xs.par_chunks(row.max(1)))
@@ -85,7 +76,7 @@ fn forward(x: &FlexTensor, row: usize) -> FlexTensor {
             let inv = 1.0 / sum;
             o.iter_mut().for_each(|v| *v *= inv);
         });
-    FlexTensor::from_data(TensorData::new(out, x.layout().shape().clone()))
+    flex_tensor(out, x.layout().shape().clone())
 }
 
 #[derive(Debug)]
@@ -102,7 +93,7 @@ impl Backward<Flex, 1> for SoftmaxBackward {
             return;
         };
         let (p, row) = ops.state;
-        let (ps, gs) = (values(&p), values(&grad));
+        let (ps, gs) = (flex_values(&p), flex_values(&grad));
         let mut dx = vec![0.0f32; ps.len()];
         dx.par_chunks_mut(row.max(1))
             .zip(ps.par_chunks(row.max(1)).zip(gs.par_chunks(row.max(1))))
@@ -114,7 +105,7 @@ impl Backward<Flex, 1> for SoftmaxBackward {
                 }
             });
         let shape = p.layout().shape().clone();
-        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, shape)));
+        grads.register::<Flex>(node.id, flex_tensor(dx, shape));
     }
 }
 

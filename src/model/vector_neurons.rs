@@ -36,15 +36,10 @@ impl VnLinear {
         }
     }
 
-    /// `[.., 3, C_in] → [.., 3, C_out]`, as one `[rows, C_in] × [C_in, C_out]` product.
+    /// `[.., 3, C_in] → [.., 3, C_out]`, as one `[rows, C_in] × [C_in, C_out]` product
+    /// ([`linear`] folds the leading dimensions into the rows).
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        let dims = x.dims();
-        let c_in = dims[D - 1];
-        let rows = x.shape().num_elements() / c_in.max(1);
-        let h = linear(&self.linear, x.reshape([rows, c_in]));
-        let mut out = dims;
-        out[D - 1] = h.dims()[1];
-        h.reshape(out)
+        linear(&self.linear, x)
     }
 }
 
@@ -65,10 +60,8 @@ pub fn vn_leaky_relu<const D: usize>(q: Tensor<D>, d: Tensor<D>, vec_dim: usize)
 /// `[.., 3, C_in] → [.., 3, C_out]`.
 #[derive(Module, Debug)]
 pub struct VnLeaky {
-    /// `C_in → 2·C_out`: the features, then the directions.
+    /// `C_in → 2·C_out`: the features, then the directions (C_out is half its width).
     pub linear: VnLinear,
-    /// C_out.
-    pub channels: usize,
 }
 
 impl VnLeaky {
@@ -76,7 +69,6 @@ impl VnLeaky {
     pub fn new(c_in: usize, c_out: usize, device: &Device) -> Self {
         Self {
             linear: VnLinear::new(c_in, 2 * c_out, device),
-            channels: c_out,
         }
     }
 

@@ -19,6 +19,7 @@
 //! [`composed_points`]) does, with the same values. The tests hold the kernel to the reference
 //! (forward to 1e-5, gradients against the reference's and against finite differences).
 
+use super::layers::{flex_tensor, flex_values};
 use super::vector_neurons::vn_leaky_relu;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
@@ -213,21 +214,6 @@ fn host_graph(g: &EdgeGraph) -> HostGraph {
     }
 }
 
-/// A contiguous f32 tensor of `shape` from `values`.
-pub(super) fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, shape))
-}
-
-/// The tensor's values, contiguous, as f32 (copied only when strided).
-pub(super) fn values(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
-    match t.as_slice::<f32>() {
-        Some(s) => std::borrow::Cow::Borrowed(s),
-        None => {
-            std::borrow::Cow::Owned(t.to_contiguous().as_slice::<f32>().unwrap_or(&[]).to_vec())
-        }
-    }
-}
-
 /// The leaky ReLU of one channel: `q`, `d` the 3-vectors; returns the output vector.
 #[inline(always)]
 fn leaky(q: [f32; 3], d: [f32; 3]) -> [f32; 3] {
@@ -328,8 +314,8 @@ struct SplitState {
 }
 
 fn split_forward(s: &SplitState) -> Vec<f32> {
-    let own = values(&s.own);
-    let nb = values(&s.neighbour);
+    let own = flex_values(&s.own);
+    let nb = flex_values(&s.neighbour);
     let (k, rows) = (s.graph.k, s.graph.batch * s.graph.points);
     let c2 = own.len() / (rows * 3).max(1);
     let c = c2 / 2;
@@ -357,8 +343,8 @@ fn split_forward(s: &SplitState) -> Vec<f32> {
 
 /// Gradients of `own` and `neighbour` (`[B·N, 3, 2C]` each) from the output's `[B·N, 3, C]`.
 fn split_backward(s: &SplitState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let own = values(&s.own);
-    let nb = values(&s.neighbour);
+    let own = flex_values(&s.own);
+    let nb = flex_values(&s.neighbour);
     let g = &s.graph;
     let rows = g.batch * g.points;
     let c2 = own.len() / (rows * 3).max(1);
@@ -415,7 +401,7 @@ impl Backward<Flex, 2> for SplitBackward {
             return;
         }
         let s = ops.state;
-        let (g_own, g_nb) = split_backward(&s, &values(&grad));
+        let (g_own, g_nb) = split_backward(&s, &flex_values(&grad));
         if let Some(node) = p_own {
             grads.register::<Flex>(node.id, flex_tensor(g_own, s.own.layout().shape().clone()));
         }
@@ -481,8 +467,8 @@ fn point_edge(xi: [f32; 3], xj: [f32; 3], cr: [f32; 3], w: &[f32], out: &mut [f3
 }
 
 fn points_forward(s: &PointsState) -> Vec<f32> {
-    let p = values(&s.points);
-    let w = values(&s.mix);
+    let p = flex_values(&s.points);
+    let w = flex_values(&s.mix);
     let g = &s.graph;
     let c2 = w.len() / 3;
     let c = c2 / 2;
@@ -514,8 +500,8 @@ fn points_forward(s: &PointsState) -> Vec<f32> {
 /// neighbours, `as_neighbour`: over the points that have it as a neighbour) and mixed once
 /// per point.
 fn points_backward(s: &PointsState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let p = values(&s.points);
-    let w = values(&s.mix);
+    let p = flex_values(&s.points);
+    let w = flex_values(&s.mix);
     let g = &s.graph;
     let c2 = w.len() / 3;
     let c = c2 / 2;
@@ -606,7 +592,7 @@ impl Backward<Flex, 2> for PointsBackward {
             return;
         }
         let s = ops.state;
-        let (g_p, g_w) = points_backward(&s, &values(&grad));
+        let (g_p, g_w) = points_backward(&s, &flex_values(&grad));
         if let Some(node) = p_points {
             let shape = s.points.layout().shape().clone();
             grads.register::<Flex>(node.id, flex_tensor(g_p, shape));

@@ -10,8 +10,9 @@
 //! [`super::vn_edge_mean`], one "edge" per point). On Flex (with or without autodiff) the
 //! kernel runs; elsewhere the composed ops do. Tested against them in value and gradient.
 
+use super::layers::{flex_tensor, flex_values};
 use super::vector_neurons::vn_leaky_relu;
-use super::vn_edge_mean::{accumulate_leaky, edge_gradient, flex_tensor, values};
+use super::vn_edge_mean::{accumulate_leaky, edge_gradient};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
@@ -66,7 +67,7 @@ fn fused<const D: usize>(e: &Tensor<D>) -> Option<Tensor<D>> {
 
 /// The forward: `[R, 3, 2C]` → `[R, 3, C]` values.
 fn forward(e: &FlexTensor) -> Vec<f32> {
-    let es = values(e);
+    let es = flex_values(e);
     let c2 = e.layout().shape()[e.layout().shape().num_dims() - 1];
     let (row_in, row_out) = (3 * c2, 3 * c2 / 2);
     let rows = es.len() / row_in.max(1);
@@ -92,7 +93,7 @@ impl Backward<Flex, 1> for LeakyRowsBackward {
             return;
         };
         let e = ops.state;
-        let (es, gs) = (values(&e), values(&grad));
+        let (es, gs) = (flex_values(&e), flex_values(&grad));
         let shape = e.layout().shape().clone();
         let c2 = shape[shape.num_dims() - 1];
         let (row_in, row_out) = (3 * c2, 3 * c2 / 2);
