@@ -147,6 +147,56 @@ fn upright_test_scenes_are_named_and_recorded_and_bad_poses_are_one_line() {
     assert!(!bad.exists());
 }
 
+/// `--mug-mesh`: the real mug of `assets/meshes/` in every test scene, named in the scenes and
+/// the report; a mesh that is not a mug is one line and no report.
+#[test]
+fn a_mug_mesh_is_in_every_test_scene_and_a_bad_one_is_one_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let weights = tiny_weights(tmp.path());
+    let mesh = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/meshes/pybullet_mug.obj");
+    let eval = |mesh: &Path, report: &Path| {
+        Command::new(bin())
+            .args([
+                "eval",
+                "--racks",
+                "2",
+                "--episodes",
+                "1",
+                "--samples",
+                "2",
+                "--quiet",
+            ])
+            .arg("--mug-mesh")
+            .arg(mesh)
+            .arg("--model")
+            .arg(&weights)
+            .arg("--report")
+            .arg(report)
+            .output()
+            .unwrap()
+    };
+    let report = tmp.path().join("eval.json");
+    let o = eval(&mesh, &report);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["mug_mesh"], "pybullet_mug");
+    let name = r["cells"][0]["episodes"][0]["name"].as_str().unwrap();
+    assert!(name.ends_with("-pybullet_mug"), "{name}");
+
+    let flat = tmp.path().join("flat.obj");
+    std::fs::write(&flat, "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n").unwrap();
+    let bad = tmp.path().join("bad.json");
+    let o = eval(&flat, &bad);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("flat.obj") && err.trim_end().lines().count() == 1,
+        "{err}"
+    );
+    assert!(!bad.exists());
+}
+
 #[test]
 fn missing_weights_is_one_clear_line_and_no_report() {
     let tmp = tempfile::tempdir().unwrap();

@@ -153,3 +153,97 @@ fn bad_input_gives_one_line_and_fails() {
     }
     assert!(!out.exists() || std::fs::read_dir(&out).unwrap().next().is_none());
 }
+
+/// The real mug of PyBullet's data (`assets/meshes/pybullet_mug.obj`), not our procedural
+/// family: its handle's opening is measured from the mesh, and every target hangs.
+#[test]
+fn a_real_mug_mesh_gives_episodes_whose_targets_hang() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("eps");
+    let mesh = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/meshes/pybullet_mug.obj");
+    let o = gen(&[
+        "--racks",
+        "2",
+        "--episodes",
+        "3",
+        "--seed",
+        "40",
+        "--mug-mesh",
+        mesh.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for seed in 40..43 {
+        let path = out.join(format!("2racks-test-{seed:04}-pybullet_mug.mcap"));
+        let episode = read_episode(&path, &ReadOptions::default()).expect("reads back");
+        assert_eq!(episode.meshes.action.len(), 1);
+        // The mug is the file's mesh (welded: 446 vertices, 864 triangles), moved rigidly.
+        assert_eq!(episode.meshes.action[0].vertices_m.len(), 446);
+        assert_eq!(episode.meshes.action[0].triangles.len(), 864);
+        assert!(episode.targets.len() >= 2);
+        let oracle = Oracle::new(&episode.meshes.action, &episode.meshes.anchor).expect("oracle");
+        for target in &episode.targets {
+            let outcome = oracle.check(&target.transform);
+            assert!(
+                outcome.success,
+                "{} {}: {outcome}",
+                path.display(),
+                target.name
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_mug_meshes_give_one_line_and_fail() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("o");
+    let corrupt = dir.path().join("corrupt.obj");
+    std::fs::write(&corrupt, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n").unwrap();
+    // A closed box: no handle to hang it by.
+    let cube = dir.path().join("cube.obj");
+    std::fs::write(
+        &cube,
+        "v 0 0 0\nv 0.08 0 0\nv 0.08 0.08 0\nv 0 0.08 0\nv 0 0 0.1\nv 0.08 0 0.1\nv 0.08 0.08 0.1\nv 0 0.08 0.1\n\
+         f 1 4 3 2\nf 5 6 7 8\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 4 1 5 8\n",
+    )
+    .unwrap();
+    let mesh = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/meshes/pybullet_mug.obj");
+    let missing = dir.path().join("missing.obj");
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec![missing.display().to_string()], "missing.obj"),
+        (
+            vec![corrupt.display().to_string()],
+            "corrupt.obj: line 4: vertex index 7",
+        ),
+        (vec![cube.display().to_string()], "no handle opening"),
+        // The real mug read as if it were in millimetres: 0.12 mm across.
+        (
+            vec![
+                mesh.display().to_string(),
+                "--mug-scale".into(),
+                "0.001".into(),
+            ],
+            "m across",
+        ),
+        (
+            vec![
+                mesh.display().to_string(),
+                "--mug-scale".into(),
+                "-1".into(),
+            ],
+            "scale",
+        ),
+    ];
+    for (extra, needle) in cases {
+        let mut args = vec!["--racks", "1", "--out", out.to_str().unwrap(), "--mug-mesh"];
+        args.extend(extra.iter().map(String::as_str));
+        let o = gen(&args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert!(!out.exists() || std::fs::read_dir(&out).unwrap().next().is_none());
+    }
+}

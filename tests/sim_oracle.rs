@@ -89,7 +89,7 @@ fn a_mug_resting_beside_the_peg_missed_it() {
     let side = rack_from_mug * Vector3::z();
     let beside = placed.world_from_rack
         * Isometry3::from_parts(
-            Translation3::from(side * (scene.mug.params.handle_height_m / 2.0 + 0.045)),
+            Translation3::from(side * (scene.mug.max_peg_radius_m(0.0) + 0.045)),
             UnitQuaternion::identity(),
         )
         * rack_from_mug;

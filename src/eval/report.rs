@@ -53,6 +53,9 @@ pub struct EvalReport {
     /// How the test scenes pose the mug (reports written before this field: arbitrary).
     #[serde(default)]
     pub mug_pose: MugPose,
+    /// The mesh mug of every test scene (its name), where one replaced the procedural mugs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mug_mesh: Option<String>,
     /// The models evaluated.
     pub models: Vec<ModelInfo>,
     /// The table: one summary per (model, racks).
@@ -116,6 +119,7 @@ mod tests {
             format: EVAL_REPORT_FORMAT.into(),
             seed: 1,
             mug_pose: MugPose::Arbitrary,
+            mug_mesh: None,
             samples: 1,
             models: vec![ModelInfo {
                 label: "m".into(),

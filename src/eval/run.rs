@@ -24,7 +24,8 @@ use crate::model::config::{LatentDraws, LatentPick};
 use crate::model::{ModelConfig, ModelError, Variant};
 use crate::ranking::{plausibility, Plausibility};
 use crate::refine::Refiner;
-use crate::sim::{episode_with_pose, MugPose, Oracle, Outcome, SimError, Split};
+use crate::sim::mug::Mug;
+use crate::sim::{episode_with_mug, MugPose, Oracle, Outcome, SimError, Split};
 use crate::viz::sweep::{decode_sweep, SweepMode};
 
 /// Errors of an evaluation.
@@ -76,6 +77,8 @@ pub struct EvalOptions {
     /// Also run the latent sweep on every scene for the learned-prior models (N_B decodes per
     /// scene: slow).
     pub sweep: bool,
+    /// A mesh mug in every scene instead of the procedural mugs (`None`: procedural).
+    pub mug: Option<Mug>,
 }
 
 /// One model to evaluate.
@@ -358,13 +361,13 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
     for &racks in &opts.racks {
         let scenes: Vec<Episode> = parallel_map(opts.episodes, opts.threads, |i| {
             let seed = opts.seed + i as u64;
-            episode_with_pose(racks, seed, Split::Test, opts.mug_pose).map_err(|source| {
-                EvalError::Scene {
+            episode_with_mug(racks, seed, Split::Test, opts.mug_pose, opts.mug.as_ref()).map_err(
+                |source| EvalError::Scene {
                     racks,
                     seed,
                     source,
-                }
-            })
+                },
+            )
         })?;
         // Predictions: all models, all scenes (main thread).
         let mut predicted: Vec<Vec<Predicted>> = Vec::with_capacity(models.len());
@@ -515,6 +518,11 @@ pub fn evaluate(models: &[EvalModel], opts: &EvalOptions) -> Result<EvalReport, 
         seed: opts.seed,
         samples: opts.samples,
         mug_pose: opts.mug_pose,
+        mug_mesh: opts
+            .mug
+            .as_ref()
+            .and_then(Mug::mesh_name)
+            .map(str::to_owned),
         models: models
             .iter()
             .map(|m| ModelInfo {

@@ -12,6 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use super::augment::{add_noise, downsample, NOISE_SIGMA_M};
 use super::clouds::{camera_positions, camera_view};
 use super::glam_convert::vec_from_point;
+use super::mug::Mug;
 use super::oracle::Oracle;
 use super::scene::{Scene, MAX_RACKS};
 use super::surface_mesh::SurfaceMesh;
@@ -144,6 +145,19 @@ pub fn episode_with_pose(
     split: Split,
     pose: MugPose,
 ) -> Result<Episode, SimError> {
+    episode_with_mug(racks, seed, split, pose, None)
+}
+
+/// [`episode_with_pose`] with `mug` in every scene when given (a mesh mug,
+/// [`super::mug::Mug::from_mesh`]) in place of a procedural one; the racks and poses are drawn
+/// as for a procedural mug. The name gains the mug's (`2racks-test-0000-pybullet_mug`).
+pub fn episode_with_mug(
+    racks: usize,
+    seed: u64,
+    split: Split,
+    pose: MugPose,
+    mug: Option<&Mug>,
+) -> Result<Episode, SimError> {
     if racks == 0 || racks > MAX_RACKS {
         return Err(SimError::InvalidParameter(format!(
             "racks must be 1..={MAX_RACKS}, got {racks}"
@@ -151,7 +165,7 @@ pub fn episode_with_pose(
     }
     let mut rng = episode_rng(racks, seed, split);
     for _ in 0..ATTEMPTS {
-        let scene = Scene::generate(&mut rng, racks)?;
+        let scene = Scene::generate_with_mug(&mut rng, racks, mug)?;
         let hangs = scene.hangs();
         let demo = &hangs[rng.random_range(0..hangs.len())];
         let world_from_mug_observed =
@@ -207,7 +221,10 @@ pub fn episode_with_pose(
             action: cloud(&demo_mug, EPISODE_POINTS_ACTION, &mut rng),
             anchor: cloud(&demo_racks, EPISODE_POINTS_ANCHOR, &mut rng),
         };
-        let name = episode_name(racks, seed, split, pose);
+        let mut name = episode_name(racks, seed, split, pose);
+        if let Some(mug_name) = mug.and_then(Mug::mesh_name) {
+            name = format!("{name}-{mug_name}");
+        }
         return Ok(Episode {
             source: PathBuf::from(format!("{name}.mcap")),
             name,

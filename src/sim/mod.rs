@@ -16,7 +16,9 @@ pub mod clouds;
 pub mod convex_parts;
 pub mod episode_gen;
 pub mod glam_convert;
+pub mod handle_hole;
 pub mod mug;
+pub mod obj_mesh;
 pub mod oracle;
 pub mod penetration;
 pub mod rack;
@@ -24,7 +26,7 @@ pub mod scene;
 pub mod surface_mesh;
 pub mod training;
 
-pub use episode_gen::{episode_for, episode_name, episode_with_pose, Split};
+pub use episode_gen::{episode_for, episode_name, episode_with_mug, episode_with_pose, Split};
 pub use oracle::{Failure, Oracle, Outcome};
 pub use training::{training_sample, MugPose, SampleOptions, TrainingSample};
 

@@ -5,10 +5,11 @@
 //! Mug frame: origin at the centre of the bottom, +z along the body axis (opening up), the handle
 //! on +x, the handle's hole axis along y. Metres.
 
-use nalgebra::{Point3, Unit, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::Rng;
 
-use super::surface_mesh::{revolve, subdivide, tube, SurfaceMesh};
+use super::handle_hole::{measure, HandleHole};
+use super::surface_mesh::{connected_components, revolve, subdivide, tube, SurfaceMesh};
 use super::SimError;
 
 /// Outer body radius range (metres).
@@ -134,17 +135,37 @@ impl MugParams {
     }
 }
 
-/// One built mug: its parameters, its mesh in the mug frame, and derived points.
+/// Where a mug's handle opening comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum MugShape {
+    /// A procedural mug: the opening follows from its parameters.
+    Procedural(MugParams),
+    /// A mug given as a mesh (e.g. a real mug's OBJ): the opening measured from the mesh
+    /// ([`super::handle_hole`]).
+    Measured {
+        /// A short name for the mug (the mesh file's stem), used in episode names.
+        name: String,
+        /// The measured opening, mug frame.
+        hole: HandleHole,
+        /// The given mesh's frame from the mug frame.
+        given_from_mug: Isometry3<f64>,
+    },
+}
+
+/// One built mug: its shape, its mesh in the mug frame, and derived points.
 #[derive(Clone, Debug)]
 pub struct Mug {
-    /// Shape parameters.
-    pub params: MugParams,
-    /// Two closed, outward-oriented components (body, then handle) in the mug frame; the
-    /// handle's ends overlap the wall inside its material.
+    /// Where the handle's opening comes from.
+    pub shape: MugShape,
+    /// The mug's surface in the mug frame. Procedural: two closed, outward-oriented
+    /// components (body, then handle) whose ends overlap the wall inside its material.
     pub mesh: SurfaceMesh,
     /// Centre of mass (uniform density), mug frame, metres.
     pub center_of_mass_m: Point3<f64>,
 }
+
+/// The smallest and largest extent (metres) a mesh may have to be taken as a mug.
+pub const MESH_MUG_EXTENT_M: (f64, f64) = (0.03, 0.4);
 
 impl Mug {
     /// Builds the mesh of a mug (≈1.7k triangles).
@@ -164,27 +185,131 @@ impl Mug {
         mesh.append(&handle_mesh(p));
         let center_of_mass_m = mesh.volume_centroid_m();
         Ok(Self {
-            params,
+            shape: MugShape::Procedural(params),
             mesh,
             center_of_mass_m,
         })
+    }
+
+    /// A mug from a mesh in any frame (metres; e.g. [`super::obj_mesh::read_obj_mesh`]), named
+    /// `name`. Each connected component is oriented outward, the centre of mass is the enclosed
+    /// volume's, and the handle's opening is measured ([`super::handle_hole::measure`]). The
+    /// mesh is then turned into the mug frame (hole axis +y, handle on +x) with its centre of
+    /// mass at the origin. Fails on a mesh with non-finite or no vertices, a size outside
+    /// [`MESH_MUG_EXTENT_M`] (a mesh in millimetres, say), or no opening a peg can pass.
+    pub fn from_mesh(name: &str, mesh: &SurfaceMesh) -> Result<Self, SimError> {
+        if mesh
+            .vertices_m
+            .iter()
+            .any(|p| !p.coords.iter().all(|c| c.is_finite()))
+        {
+            return Err(SimError::Mesh(
+                "the mug mesh has non-finite vertices".into(),
+            ));
+        }
+        let Some((lo, hi)) = mesh.aabb_m() else {
+            return Err(SimError::Mesh("the mug mesh has no vertices".into()));
+        };
+        let extent_m = (hi - lo).max();
+        if !(MESH_MUG_EXTENT_M.0..=MESH_MUG_EXTENT_M.1).contains(&extent_m) {
+            return Err(SimError::Mesh(format!(
+                "the mug mesh is {extent_m:.4} m across; a mug is {}-{} m (is the mesh in other units? give its scale)",
+                MESH_MUG_EXTENT_M.0, MESH_MUG_EXTENT_M.1
+            )));
+        }
+        let mut oriented = SurfaceMesh::default();
+        for mut component in connected_components(mesh) {
+            component.orient_outward();
+            oriented.append(&component);
+        }
+        let com = oriented.volume_centroid_m();
+        let measured = measure(&oriented, &com)?;
+        let mug_from_given = Isometry3::from_parts(
+            Translation3::from(-(measured.canonical_from_given * com.coords)),
+            UnitQuaternion::from_rotation_matrix(&measured.canonical_from_given),
+        );
+        let mug = Self {
+            shape: MugShape::Measured {
+                name: name.to_string(),
+                hole: measured.hole.translated(&mug_from_given.translation.vector),
+                given_from_mug: mug_from_given.inverse(),
+            },
+            mesh: oriented.transformed(&mug_from_given),
+            center_of_mass_m: Point3::origin(),
+        };
+        if mug.max_peg_radius_m(0.002) < MIN_PEG_RADIUS_M {
+            return Err(SimError::Mesh(format!(
+                "the handle opening of mug `{name}` passes a peg of at most {:.1} mm radius with 2 mm clearance ({} mm needed)",
+                mug.max_peg_radius_m(0.002) * 1e3,
+                MIN_PEG_RADIUS_M * 1e3
+            )));
+        }
+        Ok(mug)
+    }
+
+    /// A mesh mug from the OBJ file at `path` (one file unit = `scale_m` metres), named by the
+    /// file's stem; errors name the file.
+    pub fn from_obj_file(path: &std::path::Path, scale_m: f64) -> Result<Self, SimError> {
+        let mesh = super::obj_mesh::read_obj_mesh(path, scale_m)?;
+        let name = path
+            .file_stem()
+            .map(|s| {
+                s.to_string_lossy().replace(
+                    |c: char| !c.is_ascii_alphanumeric() && c != '_' && c != '-',
+                    "_",
+                )
+            })
+            .unwrap_or_else(|| "mug".into());
+        Self::from_mesh(&name, &mesh).map_err(|e| match e {
+            SimError::Mesh(m) => SimError::Mesh(format!("{}: {m}", path.display())),
+            other => other,
+        })
+    }
+
+    /// The mug's name: the mesh's for a mesh mug, `None` for a procedural one.
+    pub fn mesh_name(&self) -> Option<&str> {
+        match &self.shape {
+            MugShape::Procedural(_) => None,
+            MugShape::Measured { name, .. } => Some(name),
+        }
+    }
+
+    /// For a mesh mug, the pose of the mug frame in the given mesh's frame (`given_from_mug`).
+    pub fn mesh_pose_in_given(&self) -> Option<Isometry3<f64>> {
+        match &self.shape {
+            MugShape::Procedural(_) => None,
+            MugShape::Measured { given_from_mug, .. } => Some(*given_from_mug),
+        }
     }
 
     /// The point on the handle's hole axis (mug frame) where the axis of a peg of
     /// `peg_radius_m` lies when the peg rests against the inside of the bow with `gap_m`
     /// clearance. The hole axis is +y through this point.
     pub fn peg_axis_point_m(&self, peg_radius_m: f64, gap_m: f64) -> Point3<f64> {
-        let p = &self.params;
-        let bow_inner_x = p.body_radius_m + p.handle_width_m;
-        Point3::new(bow_inner_x - peg_radius_m - gap_m, 0.0, p.handle_center_z_m)
+        match &self.shape {
+            MugShape::Procedural(p) => {
+                let bow_inner_x = p.body_radius_m + p.handle_width_m;
+                Point3::new(bow_inner_x - peg_radius_m - gap_m, 0.0, p.handle_center_z_m)
+            }
+            MugShape::Measured { hole, .. } => {
+                hole.peg_axis_point_m(peg_radius_m, gap_m, &self.center_of_mass_m)
+            }
+        }
     }
 
     /// The largest peg radius (metres) that fits through the handle opening with `gap_m`
     /// clearance.
     pub fn max_peg_radius_m(&self, gap_m: f64) -> f64 {
-        self.params.handle_height_m / 2.0 - gap_m
+        match &self.shape {
+            MugShape::Procedural(p) => p.handle_height_m / 2.0 - gap_m,
+            MugShape::Measured { hole, .. } => hole.max_peg_radius_m(gap_m),
+        }
     }
 }
+
+/// The thinnest peg a mesh mug's opening must pass (with 2 mm clearance), metres: the racks'
+/// thinnest pegs.
+pub const MIN_PEG_RADIUS_M: f64 = 0.004;
 
 /// The handle: a tube along a D-shaped path in the xz plane (straight arms from inside the wall,
 /// a half-circle bow), ends capped inside the wall.

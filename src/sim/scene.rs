@@ -181,12 +181,25 @@ impl Scene {
     /// Draws a mug and `racks` racks (1 ..= [`MAX_RACKS`]) laid out on the table without
     /// overlap, then turns the whole scene by a random yaw about the world origin.
     pub fn generate(rng: &mut impl Rng, racks: usize) -> Result<Self, SimError> {
+        Self::generate_with_mug(rng, racks, None)
+    }
+
+    /// [`Scene::generate`] with `mug` in place of a procedural one when given (a mesh mug,
+    /// [`Mug::from_mesh`]); the racks' pegs are thinned to what its handle passes.
+    pub fn generate_with_mug(
+        rng: &mut impl Rng,
+        racks: usize,
+        mug: Option<&Mug>,
+    ) -> Result<Self, SimError> {
         if racks == 0 || racks > MAX_RACKS {
             return Err(SimError::InvalidParameter(format!(
                 "racks must be 1..={MAX_RACKS}, got {racks}"
             )));
         }
-        let mug = Mug::new(MugParams::sample(rng))?;
+        let mug = match mug {
+            Some(m) => m.clone(),
+            None => Mug::new(MugParams::sample(rng))?,
+        };
         let mut drawn = Vec::with_capacity(racks);
         for _ in 0..racks {
             drawn.push(draw_rack(rng, &mug)?);

@@ -5,8 +5,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
+use taxposed::sim::mug::Mug;
 use taxposed::sim::scene::MAX_RACKS;
-use taxposed::sim::{episode_with_pose, MugPose, Split};
+use taxposed::sim::{episode_with_mug, MugPose, Split};
 
 /// Arguments of `taxposed gen` (as typed; see [`GenConfig`] for the checked values).
 #[derive(clap::Args, Debug)]
@@ -31,6 +32,18 @@ pub struct GenArgs {
     /// (standing on the table at a random yaw).
     #[arg(long, default_value = "arbitrary")]
     pub mug_pose: MugPose,
+    /// A mug mesh (Wavefront OBJ, e.g. a real mug's) to use in every scene instead of the
+    /// procedural mugs; its handle's opening is measured from the mesh.
+    #[arg(long)]
+    pub mug_mesh: Option<PathBuf>,
+    /// Metres per unit of the `--mug-mesh` file (OBJ has no units): 0.001 for millimetres.
+    #[arg(
+        long,
+        default_value_t = 1.0,
+        requires = "mug_mesh",
+        allow_negative_numbers = true
+    )]
+    pub mug_scale: f64,
 }
 
 /// `--split` values.
@@ -57,6 +70,8 @@ pub struct GenConfig {
     pub split: Split,
     /// The mug's pose in X.
     pub mug_pose: MugPose,
+    /// The mesh mug of every scene (`None`: procedural mugs), and its scale (metres per unit).
+    pub mug_mesh: Option<(PathBuf, f64)>,
 }
 
 impl GenArgs {
@@ -92,6 +107,7 @@ impl GenArgs {
                 SplitArg::Test => Split::Test,
             },
             mug_pose: self.mug_pose,
+            mug_mesh: self.mug_mesh.map(|p| (p, self.mug_scale)),
         })
     }
 }
@@ -99,6 +115,12 @@ impl GenArgs {
 /// Runs `taxposed gen`.
 pub fn run(args: GenArgs) -> anyhow::Result<ExitCode> {
     let config = args.resolve()?;
+    let mug = match &config.mug_mesh {
+        Some((path, scale_m)) => {
+            Some(Mug::from_obj_file(path, *scale_m).with_context(|| "--mug-mesh".to_string())?)
+        }
+        None => None,
+    };
     let out = &config.out;
     if out.exists() && !out.is_dir() {
         bail!("--out {} exists and is not a directory", out.display());
@@ -109,14 +131,20 @@ pub fn run(args: GenArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("--out directory {} is not writable", out.display()))?;
     for i in 0..config.episodes {
         let seed = config.seed + i as u64;
-        let mut episode = episode_with_pose(config.racks, seed, config.split, config.mug_pose)
-            .with_context(|| {
-                format!(
-                    "generating {} racks, seed {seed} ({})",
-                    config.racks,
-                    config.split.as_str()
-                )
-            })?;
+        let mut episode = episode_with_mug(
+            config.racks,
+            seed,
+            config.split,
+            config.mug_pose,
+            mug.as_ref(),
+        )
+        .with_context(|| {
+            format!(
+                "generating {} racks, seed {seed} ({})",
+                config.racks,
+                config.split.as_str()
+            )
+        })?;
         let path = out.join(format!("{}.mcap", episode.name));
         episode.source = path.clone();
         taxposed::episode::write_mcap(&path, &episode)?;
