@@ -15,6 +15,15 @@ fn gen(args: &[&str]) -> std::process::Output {
         .expect("run taxposed")
 }
 
+/// `gen ARGS` fails with one line on stderr that contains `needle`.
+fn fails_in_one_line(args: &[&str], needle: &str) {
+    let o = gen(args);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{args:?} succeeded");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+    assert!(stderr.contains(needle), "{args:?}: {stderr}");
+}
+
 #[test]
 fn writes_sim_episodes_whose_targets_hang() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -145,11 +154,7 @@ fn bad_input_gives_one_line_and_fails() {
         ),
     ];
     for (args, needle) in cases {
-        let o = gen(&args);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "{args:?} succeeded");
-        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
-        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        fails_in_one_line(&args, needle);
     }
     assert!(!out.exists() || std::fs::read_dir(&out).unwrap().next().is_none());
 }
@@ -239,11 +244,7 @@ fn bad_mug_meshes_give_one_line_and_fail() {
     for (extra, needle) in cases {
         let mut args = vec!["--racks", "1", "--out", out.to_str().unwrap(), "--mug-mesh"];
         args.extend(extra.iter().map(String::as_str));
-        let o = gen(&args);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "{args:?} succeeded");
-        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
-        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        fails_in_one_line(&args, needle);
         assert!(!out.exists() || std::fs::read_dir(&out).unwrap().next().is_none());
     }
 }

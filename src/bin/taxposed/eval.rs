@@ -39,18 +39,8 @@ pub struct EvalArgs {
     /// setting) or `upright` (standing on the table at a random yaw).
     #[arg(long, default_value = "arbitrary")]
     pub mug_pose: MugPose,
-    /// A mug mesh (Wavefront OBJ, e.g. a real mug's) in every test scene instead of the
-    /// procedural mugs; its handle's opening is measured from the mesh.
-    #[arg(long)]
-    pub mug_mesh: Option<std::path::PathBuf>,
-    /// Metres per unit of the `--mug-mesh` file (OBJ has no units): 0.001 for millimetres.
-    #[arg(
-        long,
-        default_value_t = 1.0,
-        requires = "mug_mesh",
-        allow_negative_numbers = true
-    )]
-    pub mug_scale: f64,
+    #[command(flatten)]
+    pub mug_mesh: crate::mug_mesh::MugMeshArgs,
     /// Write the JSON report (table rows and every sample's score) here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -207,13 +197,7 @@ pub fn run_eval(args: EvalArgs) -> anyhow::Result<ExitCode> {
         threads: args.threads,
         verbose: !args.quiet,
         sweep: args.sweep,
-        mug: match &args.mug_mesh {
-            Some(path) => Some(
-                taxposed::sim::mug::Mug::from_obj_file(path, args.mug_scale)
-                    .with_context(|| "--mug-mesh".to_string())?,
-            ),
-            None => None,
-        },
+        mug: args.mug_mesh.load()?,
     };
     let report = evaluate(&models, &opts)?;
     print!("{}", format_table(&report.rows));

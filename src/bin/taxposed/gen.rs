@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
-use taxposed::sim::mug::Mug;
 use taxposed::sim::scene::MAX_RACKS;
 use taxposed::sim::{episode_with_mug, MugPose, Split};
 
@@ -32,18 +31,8 @@ pub struct GenArgs {
     /// (standing on the table at a random yaw).
     #[arg(long, default_value = "arbitrary")]
     pub mug_pose: MugPose,
-    /// A mug mesh (Wavefront OBJ, e.g. a real mug's) to use in every scene instead of the
-    /// procedural mugs; its handle's opening is measured from the mesh.
-    #[arg(long)]
-    pub mug_mesh: Option<PathBuf>,
-    /// Metres per unit of the `--mug-mesh` file (OBJ has no units): 0.001 for millimetres.
-    #[arg(
-        long,
-        default_value_t = 1.0,
-        requires = "mug_mesh",
-        allow_negative_numbers = true
-    )]
-    pub mug_scale: f64,
+    #[command(flatten)]
+    pub mug_mesh: crate::mug_mesh::MugMeshArgs,
 }
 
 /// `--split` values.
@@ -70,8 +59,8 @@ pub struct GenConfig {
     pub split: Split,
     /// The mug's pose in X.
     pub mug_pose: MugPose,
-    /// The mesh mug of every scene (`None`: procedural mugs), and its scale (metres per unit).
-    pub mug_mesh: Option<(PathBuf, f64)>,
+    /// The mesh-mug flags (no `--mug-mesh`: procedural mugs).
+    pub mug_mesh: crate::mug_mesh::MugMeshArgs,
 }
 
 impl GenArgs {
@@ -107,7 +96,7 @@ impl GenArgs {
                 SplitArg::Test => Split::Test,
             },
             mug_pose: self.mug_pose,
-            mug_mesh: self.mug_mesh.map(|p| (p, self.mug_scale)),
+            mug_mesh: self.mug_mesh,
         })
     }
 }
@@ -115,12 +104,7 @@ impl GenArgs {
 /// Runs `taxposed gen`.
 pub fn run(args: GenArgs) -> anyhow::Result<ExitCode> {
     let config = args.resolve()?;
-    let mug = match &config.mug_mesh {
-        Some((path, scale_m)) => {
-            Some(Mug::from_obj_file(path, *scale_m).with_context(|| "--mug-mesh".to_string())?)
-        }
-        None => None,
-    };
+    let mug = config.mug_mesh.load()?;
     let out = &config.out;
     if out.exists() && !out.is_dir() {
         bail!("--out {} exists and is not a directory", out.display());

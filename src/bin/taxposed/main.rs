@@ -3,6 +3,7 @@
 mod eval;
 mod gen;
 mod info;
+mod mug_mesh;
 mod train;
 
 use std::process::ExitCode;
