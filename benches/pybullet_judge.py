@@ -8,9 +8,9 @@ oracle's (`samples[].success` in the report). Nothing here is shared with the Ru
 - the start check: the exact mug surface (a static triangle mesh) against the racks; deeper than
   `--penetration-mm` (5 mm, as the PyBullet check of ../shared/design/method.md) is a collision;
 - the drop: the mug as a compound of thin convex prisms, one per surface triangle (the triangle and
-  its copy 1.5 mm inward), so the handle's opening stays open (V-HACD, as in pybullet_data's own
-  mug_col.obj, fills it at its default settings and every hanging mug then starts inside the peg);
-  released at the placement, 2 s at 240 Hz under gravity, table plane at z = 0;
+  its copy 1.5 mm inward), which follows the exact surface (V-HACD, as in pybullet_data's own
+  mug_col.obj, gave the same verdicts on the two scenes compared); released at the placement,
+  2 s at 240 Hz under gravity, table plane at z = 0;
 - success: at the end the mug touches a rack and neither touches the table nor rests on a base plate
   (a rack component whose top is below 5 cm), and it has not dropped more than 10 cm.
 
