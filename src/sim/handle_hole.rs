@@ -3,7 +3,7 @@
 //!
 //! - **The hole axis** is the viewing direction along which the mesh's silhouette encloses the
 //!   largest empty region: looking through the handle, its opening is a hole in the silhouette;
-//!   tilted, the handle's own depth closes it. A coarse search over the half sphere, then two
+//!   tilted, the handle's own depth closes it. A coarse search over the half sphere, then a
 //!   finer search in a cone around the best direction. Near its peak the opening's area is flat
 //!   to a few degrees (the handle's tube is round), so the axis is then set by the mug's mirror
 //!   symmetry: the normal of the plane through the centre of mass that maps the surface onto
@@ -26,6 +26,7 @@ use parry3d::query::PointQuery;
 use parry3d::shape::TriMesh;
 
 use super::glam_convert::{vec_from_point, vec_from_vector};
+use super::penetration::surface_samples_spaced;
 use super::surface_mesh::SurfaceMesh;
 use super::SimError;
 
@@ -60,8 +61,6 @@ pub struct HandleHole {
     pixels: Vec<([f64; 2], f64)>,
     /// The opening's mid-plane along the hole axis (canonical y), metres.
     mid_y_m: f64,
-    /// Area of the opening, m².
-    pub area_m2: f64,
 }
 
 /// The result of [`measure`]: the rotation to the canonical frame, and the opening in it.
@@ -83,7 +82,6 @@ impl HandleHole {
                 .map(|(c, clearance)| ([c[0] + t.x, c[1] + t.z], *clearance))
                 .collect(),
             mid_y_m: self.mid_y_m + t.y,
-            area_m2: self.area_m2,
         }
     }
 
@@ -327,23 +325,6 @@ fn best_direction(
     best
 }
 
-/// Points spread over the surface, about `spacing_m` apart (a barycentric grid per triangle).
-fn surface_points(mesh: &SurfaceMesh, spacing_m: f64) -> Vec<Vector3<f64>> {
-    let mut out = Vec::new();
-    for t in &mesh.triangles {
-        let [a, b, c] = mesh.corners(t);
-        let longest = (b - a).norm().max((c - b).norm()).max((a - c).norm());
-        let k = ((longest / spacing_m).ceil() as usize).max(1);
-        for i in 0..=k {
-            for j in 0..=(k - i) {
-                let (u, v) = (i as f64 / k as f64, j as f64 / k as f64);
-                out.push(a.coords + (b - a) * u + (c - a) * v);
-            }
-        }
-    }
-    out
-}
-
 /// The normal near `start` (within `cone_rad`) of the plane through `com` that best maps the
 /// surface onto itself: the mean capped distance of the reflected samples, minimised by a
 /// pattern search over two tilts.
@@ -357,12 +338,12 @@ fn mirror_normal(
     let Ok(surface) = TriMesh::new(vertices, mesh.triangles.clone()) else {
         return *start;
     };
-    let probes = surface_points(mesh, SYMMETRY_SPACING_M);
+    let probes = surface_samples_spaced(mesh, SYMMETRY_SPACING_M);
     let score = |n: &Vector3<f64>| {
         probes
             .iter()
             .map(|p| {
-                let r = p - n * (2.0 * n.dot(&(p - com)));
+                let r = p.coords - n * (2.0 * n.dot(&(p.coords - com)));
                 let q = vec_from_vector(&r);
                 let projected = surface.project_local_point(q, false);
                 f64::from((projected.point - q).length()).min(SYMMETRY_CAP_M)
@@ -526,11 +507,7 @@ pub fn measure(mesh: &SurfaceMesh, com_m: &Point3<f64>) -> Result<Measured, SimE
         .collect();
     Ok(Measured {
         canonical_from_given,
-        hole: HandleHole {
-            pixels,
-            mid_y_m,
-            area_m2: region.len() as f64 * px * px,
-        },
+        hole: HandleHole { pixels, mid_y_m },
     })
 }
 

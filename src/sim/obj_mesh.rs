@@ -48,7 +48,7 @@ pub fn read_obj_mesh(path: &Path, scale_m: f64) -> Result<SurfaceMesh, SimError>
 
 fn parse_obj(path: &Path, text: &str, scale_m: f64) -> Result<SurfaceMesh, SimError> {
     let mut positions: Vec<[f64; 3]> = Vec::new();
-    let mut faces: Vec<(usize, Vec<usize>)> = Vec::new();
+    let mut faces: Vec<Vec<usize>> = Vec::new();
     // A trailing backslash continues a statement on the next line.
     let mut pending = String::new();
     let mut start_line = 0;
@@ -133,7 +133,7 @@ fn parse_obj(path: &Path, text: &str, scale_m: f64) -> Result<SurfaceMesh, SimEr
                         format!("a face with {} corners", corners.len()),
                     ));
                 }
-                faces.push((start_line, corners));
+                faces.push(corners);
             }
             _ => {}
         }
@@ -161,7 +161,7 @@ fn parse_obj(path: &Path, text: &str, scale_m: f64) -> Result<SurfaceMesh, SimEr
         remap[i] = Some(j);
         j
     };
-    for (_, corners) in &faces {
+    for corners in &faces {
         let c: Vec<u32> = corners.iter().map(|&i| index_of(i, &mut mesh)).collect();
         for k in 1..c.len() - 1 {
             let t = [c[0], c[k], c[k + 1]];

@@ -3,6 +3,7 @@
 //! inside a convex hull is exact from the hull's face planes. Robust where GJK/EPA on nearly
 //! parallel triangle–face pairs is not (parry 0.31 reports phantom centimetre contacts there).
 
+use nalgebra::Point3;
 use parry3d::bounding_volume::Aabb;
 use parry3d::math::{Pose, Vector};
 
@@ -70,17 +71,40 @@ impl ConvexPlanes {
 pub fn surface_samples(mesh: &SurfaceMesh, divisions: usize) -> Vec<Vector> {
     let n = divisions.max(1);
     let mut out = Vec::with_capacity(mesh.triangles.len() * (n + 1) * (n + 2) / 2);
+    barycentric_grid(mesh, |_| n, |p| out.push(vec_from_point(&p)));
+    out
+}
+
+/// Sample points of `mesh` (its frame, metres) about `spacing_m` apart: the barycentric grid
+/// of [`surface_samples`] with, on each triangle, as many steps as its longest edge needs.
+pub fn surface_samples_spaced(mesh: &SurfaceMesh, spacing_m: f64) -> Vec<Point3<f64>> {
+    let mut out = Vec::new();
+    let steps = |[a, b, c]: &[Point3<f64>; 3]| {
+        let longest = (b - a).norm().max((c - b).norm()).max((a - c).norm());
+        ((longest / spacing_m).ceil() as usize).max(1)
+    };
+    barycentric_grid(mesh, steps, |p| out.push(p));
+    out
+}
+
+/// Calls `emit` with the points `a + (b − a)·i/n + (c − a)·j/n` (i + j ≤ n) of every triangle,
+/// `n = steps(corners)` (≥ 1).
+fn barycentric_grid(
+    mesh: &SurfaceMesh,
+    steps: impl Fn(&[Point3<f64>; 3]) -> usize,
+    mut emit: impl FnMut(Point3<f64>),
+) {
     for t in &mesh.triangles {
-        let [a, b, c] = mesh.corners(t);
+        let corners = mesh.corners(t);
+        let [a, b, c] = corners;
+        let n = steps(&corners).max(1);
         for i in 0..=n {
             for j in 0..=n - i {
                 let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
-                let p = a + (b - a) * u + (c - a) * v;
-                out.push(vec_from_point(&p));
+                emit(a + (b - a) * u + (c - a) * v);
             }
         }
     }
-    out
 }
 
 /// The deepest sample of `samples` (placed by `pose`) inside any of `solids`: (depth in
