@@ -5,7 +5,8 @@
 //!
 //! `cargo bench --bench model` runs the default list at `cpu-small`;
 //! `cargo bench --bench model -- paper` adds the paper-size cases;
-//! `cargo bench --bench model -- case <name> <config> <arg>` runs one case.
+//! `cargo bench --bench model -- case <name> <config> <arg>` runs one case; `train-shards`
+//! is `train` with the batch split into one shard per thread of the pool (data-parallel).
 //! `cargo bench --bench model -- vs-torch [cpu-equi|cpu-small]` runs the decoder cases
 //! (decoder-train B = 8, decoder-infer B = 16) beside their PyTorch twins
 //! (`benches/torch_equi.py` for the Vector Neurons decoder, `../shared/bench/torch_reference.py`
@@ -143,7 +144,7 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
                 format!("load_ms={load_ms:.1} (first call in a fresh process)"),
             )
         }
-        "train" => {
+        "train" | "train-shards" => {
             let mut trainer =
                 Trainer::new(cfg.clone(), 0, OptimSettings::default()).expect("trainer");
             let examples: Vec<TrainingExample> = (0..arg as u64)
@@ -155,12 +156,33 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
                     TrainingExample::from_observation(observation(s), pose)
                 })
                 .collect();
-            let batch = trainer.batch(&examples).expect("batch");
+            // `train-shards`: the batch in one shard per thread of the pool (data-parallel).
+            let shards = if name == "train-shards" {
+                rayon::current_num_threads().clamp(1, arg.max(1))
+            } else {
+                1
+            };
+            let batches: Vec<_> = taxposed::model::sharded::shard_sizes(arg, shards)
+                .iter()
+                .scan(0, |start, &size| {
+                    let part = &examples[*start..*start + size];
+                    *start += size;
+                    Some(trainer.batch(part).expect("batch"))
+                })
+                .collect();
             let weights = LossWeights::for_stage(cfg.variant, Stage::Prior);
             let (med, min) = time_runs(warm, runs, || {
-                trainer.step(&batch, &weights);
+                trainer.step_shards(&batches, &weights);
             });
-            (med, min, "stage=prior (encoder+prior+decoder)".to_string())
+            (
+                med,
+                min,
+                format!(
+                    "stage=prior (encoder+prior+decoder) shards={} threads={}",
+                    batches.len(),
+                    rayon::current_num_threads()
+                ),
+            )
         }
         "decoder-infer" | "decoder-train" => {
             let train = name == "decoder-train";

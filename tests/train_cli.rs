@@ -168,6 +168,39 @@ fn resume_continues_bit_for_bit_with_vector_neurons() {
     assert_resumes_bit_for_bit("tiny-equi", tmp.path(), args, "4", "8");
 }
 
+/// A data-parallel run (each batch in two shards on two threads) resumes bit for bit, records
+/// its shard count, and more shards than examples is one line and no run.
+#[test]
+fn a_two_shard_run_resumes_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let args = |steps: &'static str| {
+        [
+            "--steps",
+            steps,
+            "--stage1-steps",
+            "3",
+            "--seed",
+            "5",
+            "--shards",
+            "2",
+        ]
+    };
+    let straight = assert_resumes_bit_for_bit("tiny-equi", tmp.path(), args, "4", "8");
+    let summary = std::fs::read_to_string(straight.join("train_summary.json")).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(summary["train_config"]["shards"], 2, "{summary}");
+
+    let bad = tmp.path().join("bad");
+    let o = train(&bad, &["--steps", "2", "--shards", "3"]);
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("shards must be between 1 and the batch size") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(!bad.join("taxposed.bpk").exists());
+}
+
 /// A mixed-rack run (batches of 1 or 3 racks, anchors of different sizes) trains, records its
 /// mix, resumes bit for bit; a count the sim cannot build is one line and no run.
 #[test]

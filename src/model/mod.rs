@@ -21,6 +21,7 @@ pub mod matmul;
 pub mod network;
 pub mod prior;
 pub mod procrustes;
+pub mod sharded;
 pub mod softmax_rows;
 pub mod systematic;
 #[cfg(test)]

@@ -12,13 +12,14 @@ use super::layers::float_tensor;
 use super::losses::{jsd_loss, kl_to_uniform, pose_losses};
 use super::network::TaxPoseD;
 use super::procrustes::RigidBatch;
+use super::sharded::{sharded_loss_and_grads, Shard};
 use crate::episode::{Cloud, Observation};
 use crate::geometry::farthest_point::farthest_point_indices;
 use burn::module::{ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use nalgebra::{Isometry3, Translation3, Vector3};
-use rand::SeedableRng;
+use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
 
@@ -114,6 +115,11 @@ fn flatten(c: &Cloud, idx: &[usize], offset: &Vector3<f64>, out: &mut Vec<f32>) 
 }
 
 impl Batch {
+    /// Examples in the batch (B).
+    pub fn size(&self) -> usize {
+        self.action.dims()[0]
+    }
+
     /// Builds a batch: each object farthest-point downsampled (or padded) to the config's
     /// budget, the same indices taken from the demo.
     pub fn new(
@@ -593,18 +599,32 @@ impl Trainer {
 
     /// One step: loss, backward, global-norm clip, Adam update.
     pub fn step(&mut self, batch: &Batch, weights: &LossWeights) -> StepReport {
-        let terms = compute_loss(&self.model, &self.config, batch, weights, &mut self.rng);
-        let grads = terms.total.backward();
-        let mut grads = GradientsParams::from_grads(grads, &self.model);
+        self.step_shards(std::slice::from_ref(batch), weights)
+    }
+
+    /// One step on a batch given as shards (`model::sharded`): each shard's loss and backward
+    /// on its own thread of the rayon pool, the gradients summed, then the clip and Adam update
+    /// of [`Trainer::step`]. One shard is exactly [`Trainer::step`]; the first shard draws its
+    /// latents from the trainer's generator, each other shard from a generator seeded by it.
+    pub fn step_shards(&mut self, batches: &[Batch], weights: &LossWeights) -> StepReport {
+        let mut others: Vec<ChaCha8Rng> = (1..batches.len())
+            .map(|_| ChaCha8Rng::seed_from_u64(self.rng.next_u64()))
+            .collect();
+        let mut rngs: Vec<&mut ChaCha8Rng> = vec![&mut self.rng];
+        rngs.extend(others.iter_mut());
+        let mut shards: Vec<Shard<'_>> = batches
+            .iter()
+            .zip(rngs)
+            .map(|(batch, rng)| Shard { batch, rng })
+            .collect();
+        let (losses, mut grads) =
+            sharded_loss_and_grads(&self.model, &self.config, &mut shards, weights);
         let grad_norm = clip_global_norm(&self.model, &mut grads, self.settings.clip_norm);
         self.model = self
             .optim
             .step(self.settings.learning_rate, self.model.clone(), grads);
         self.step += 1;
-        StepReport {
-            losses: terms.values,
-            grad_norm,
-        }
+        StepReport { losses, grad_norm }
     }
 
     /// Save weights (`.bpk`), config (`.json`), optimiser state (`.optim.bpk`) and the step

@@ -58,8 +58,20 @@ pub fn step_seed(seed: u64, step: u64, stream: u64) -> u64 {
 
 /// Stream id of the data RNG in [`step_seed`].
 pub const DATA_STREAM: u64 = 0;
-/// Stream id of the model's noise (Gumbel draws) in [`step_seed`].
+/// Stream id of the model's noise (Gumbel draws) in [`step_seed`]; with several shards, of the
+/// first shard's.
 pub const MODEL_STREAM: u64 = 1;
+/// Stream id of shard `i ≥ 1`'s model noise is `SHARD_STREAM_BASE + i` (see [`model_stream`]).
+pub const SHARD_STREAM_BASE: u64 = 1 << 16;
+
+/// The stream of shard `shard`'s model noise in [`step_seed`]: [`MODEL_STREAM`] for the first
+/// (so a one-shard run draws what it drew before shards existed), then one stream per shard.
+pub fn model_stream(shard: usize) -> u64 {
+    match shard {
+        0 => MODEL_STREAM,
+        i => SHARD_STREAM_BASE + i as u64,
+    }
+}
 
 /// The ChaCha stream of every training data RNG. `sim::episode_for` draws test scenes on
 /// streams `2 << 32 | racks` and train episodes on `1 << 32 | racks`; this one is neither, so no

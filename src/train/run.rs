@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::prelude::*;
 use burn::store::RecordError;
 use rand::SeedableRng;
@@ -18,16 +18,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::eval::metrics::{mass_per_rack, rack_regions_from_meshes, racks_of};
 use crate::infer::Predictor;
+use crate::model::sharded::{shard_sizes, sharded_loss_and_grads, Shard};
 use crate::model::training::{
-    clip_global_norm, compute_loss, init_network, load_config, load_network, save_weights, Batch,
-    LossValues, LossWeights, Stage,
+    clip_global_norm, init_network, load_config, load_network, save_weights, Batch, LossValues,
+    LossWeights, Stage,
 };
 use crate::model::{ModelConfig, ModelError, TaxPoseD, Variant};
 use crate::sim::{episode_with_pose, SampleOptions, Split};
 use crate::train::checkpoint::{Checkpoints, LogWindow, Manifest, CHECKPOINT_FORMAT, RNG_SCHEME};
 use crate::train::data::{Demos, ExampleMaker};
 use crate::train::log::{JsonlLog, LogRecord};
-use crate::train::pipeline::{step_seed, Pipeline, PipelineConfig, WaitStats, MODEL_STREAM};
+use crate::train::pipeline::{model_stream, step_seed, Pipeline, PipelineConfig, WaitStats};
 use crate::train::progress::{Progress, ProgressLine};
 use crate::train::recording::{PriorSnapshot, SnapshotLog, TrainRecording};
 use crate::train::schedule::TrainConfig;
@@ -537,19 +538,34 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         let (step, examples) = next?;
         debug_assert_eq!(step, state.step);
         let stage = state.train.stage_of(step, learned);
-        let batch = Batch::new(&examples, &state.config, &device)?;
         let mut weights = LossWeights::for_stage(state.config.variant, stage_enum(stage));
         weights.kl_uniform *= state.train.kl_weight_at(step);
-        let mut rng = ChaCha8Rng::seed_from_u64(step_seed(seed, step, MODEL_STREAM));
-        let terms = compute_loss(&state.model, &state.config, &batch, &weights, &mut rng);
-        if !terms.values.total.is_finite() {
+        let mut start = 0;
+        let mut batches = Vec::with_capacity(state.train.shards);
+        for size in shard_sizes(examples.len(), state.train.shards) {
+            batches.push(Batch::new(
+                &examples[start..start + size],
+                &state.config,
+                &device,
+            )?);
+            start += size;
+        }
+        let mut rngs: Vec<ChaCha8Rng> = (0..batches.len())
+            .map(|i| ChaCha8Rng::seed_from_u64(step_seed(seed, step, model_stream(i))))
+            .collect();
+        let mut shards: Vec<Shard<'_>> = batches
+            .iter()
+            .zip(rngs.iter_mut())
+            .map(|(batch, rng)| Shard { batch, rng })
+            .collect();
+        let (values, mut grads) =
+            sharded_loss_and_grads(&state.model, &state.config, &mut shards, &weights);
+        if !values.total.is_finite() {
             return Err(TrainError::NonFinite {
                 step,
-                losses: format!("{:?}", terms.values),
+                losses: format!("{values:?}"),
             });
         }
-        let grads = terms.total.backward();
-        let mut grads = GradientsParams::from_grads(grads, &state.model);
         let grad_norm = clip_global_norm(&state.model, &mut grads, state.train.clip_norm);
         if !grad_norm.is_finite() {
             return Err(TrainError::NonFinite {
@@ -560,7 +576,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         let lr = state.train.learning_rate_at(step);
         state.model = state.optim.step(lr, state.model, grads);
         state.step = step + 1;
-        window.add(&terms.values);
+        window.add(&values);
 
         let stats = pipeline.stats();
         if state.step % state.train.log_every == 0 || state.step == total {

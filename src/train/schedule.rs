@@ -74,10 +74,19 @@ pub struct TrainConfig {
     pub producers: usize,
     /// Batches each producer may prepare ahead.
     pub queue_batches: usize,
+    /// Shards each batch is split into, each shard's loss and backward on its own thread
+    /// (`model::sharded`); 1 (and checkpoints written before this field): the whole batch on
+    /// the calling thread. A run is deterministic for its shard count, so `--resume` keeps it.
+    #[serde(default = "one_shard")]
+    pub shards: usize,
 }
 
 fn one() -> f64 {
     1.0
+}
+
+fn one_shard() -> usize {
+    1
 }
 
 impl TrainConfig {
@@ -107,6 +116,7 @@ impl TrainConfig {
             snapshot_every: 200,
             producers: 2,
             queue_batches: 2,
+            shards: 1,
         }
     }
 
@@ -199,6 +209,10 @@ impl TrainConfig {
             (
                 self.producers > 0 && self.queue_batches > 0,
                 "producers and queue must be at least 1",
+            ),
+            (
+                self.shards >= 1 && self.shards <= self.batch_size,
+                "shards must be between 1 and the batch size",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

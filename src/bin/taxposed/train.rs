@@ -93,6 +93,10 @@ pub struct TrainArgs {
     /// Data producer threads.
     #[arg(long, default_value_t = 2)]
     pub producers: usize,
+    /// Split each batch into this many shards, each shard's forward and backward on its own
+    /// core (data-parallel; set `RAYON_NUM_THREADS` to the same count). 1: one core.
+    #[arg(long, default_value_t = 1)]
+    pub shards: usize,
     /// Stop with a checkpoint after this many minutes (resume later with --resume).
     #[arg(long)]
     pub time_limit_min: Option<f64>,
@@ -166,6 +170,7 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<ExitCode> {
     train.log_every = args.log_every;
     train.snapshot_every = args.snapshot_every;
     train.producers = args.producers;
+    train.shards = args.shards;
     let opts = RunOptions {
         model_config,
         train,
