@@ -162,14 +162,9 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
             } else {
                 1
             };
-            let batches: Vec<_> = taxposed::model::sharded::shard_sizes(arg, shards)
-                .iter()
-                .scan(0, |start, &size| {
-                    let part = &examples[*start..*start + size];
-                    *start += size;
-                    Some(trainer.batch(part).expect("batch"))
-                })
-                .collect();
+            let batches =
+                taxposed::model::sharded::shard_batches(&examples, &cfg, trainer.device(), shards)
+                    .expect("batches");
             let weights = LossWeights::for_stage(cfg.variant, Stage::Prior);
             let (med, min) = time_runs(warm, runs, || {
                 trainer.step_shards(&batches, &weights);

@@ -15,10 +15,12 @@
 //! on one graph, the two backward passes would take turns on its lock.
 
 use super::config::ModelConfig;
+use super::error::ModelError;
 use super::network::TaxPoseD;
-use super::training::{compute_loss, Batch, LossValues, LossWeights};
+use super::training::{compute_loss, Batch, LossValues, LossWeights, TrainingExample};
 use burn::module::Module;
 use burn::optim::{GradientsAccumulator, GradientsParams};
+use burn::prelude::Device;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
@@ -75,6 +77,24 @@ pub fn sharded_loss_and_grads(
         acc.accumulate(model, grads);
     }
     (values, acc.grads())
+}
+
+/// `examples` as `count` shard batches on `device` ([`shard_sizes`]), in order.
+pub fn shard_batches(
+    examples: &[TrainingExample],
+    config: &ModelConfig,
+    device: &Device,
+    count: usize,
+) -> Result<Vec<Batch>, ModelError> {
+    let mut start = 0;
+    shard_sizes(examples.len(), count)
+        .into_iter()
+        .map(|size| {
+            let part = &examples[start..start + size];
+            start += size;
+            Batch::new(part, config, device)
+        })
+        .collect()
 }
 
 /// `count` shard sizes for a batch of `batch_size` examples, as even as possible, the larger
@@ -226,15 +246,8 @@ mod tests {
         let weights = LossWeights::for_stage(config.variant, Stage::Prior);
         let run = |shards: usize| {
             let mut t = Trainer::new(config.clone(), 11, Default::default()).expect("trainer");
-            let mut start = 0;
-            let batches: Vec<Batch> = shard_sizes(ex.len(), shards)
-                .into_iter()
-                .map(|n| {
-                    let b = t.batch(&ex[start..start + n]).expect("batch");
-                    start += n;
-                    b
-                })
-                .collect();
+            let batches =
+                shard_batches(&ex, &config, &t.device().clone(), shards).expect("batches");
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(2)
                 .build()

@@ -18,9 +18,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::eval::metrics::{mass_per_rack, rack_regions_from_meshes, racks_of};
 use crate::infer::Predictor;
-use crate::model::sharded::{shard_sizes, sharded_loss_and_grads, Shard};
+use crate::model::sharded::{shard_batches, sharded_loss_and_grads, Shard};
 use crate::model::training::{
-    clip_global_norm, init_network, load_config, load_network, save_weights, Batch, LossValues,
+    clip_global_norm, init_network, load_config, load_network, save_weights, LossValues,
     LossWeights, Stage,
 };
 use crate::model::{ModelConfig, ModelError, TaxPoseD, Variant};
@@ -540,16 +540,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
         let stage = state.train.stage_of(step, learned);
         let mut weights = LossWeights::for_stage(state.config.variant, stage_enum(stage));
         weights.kl_uniform *= state.train.kl_weight_at(step);
-        let mut start = 0;
-        let mut batches = Vec::with_capacity(state.train.shards);
-        for size in shard_sizes(examples.len(), state.train.shards) {
-            batches.push(Batch::new(
-                &examples[start..start + size],
-                &state.config,
-                &device,
-            )?);
-            start += size;
-        }
+        let batches = shard_batches(&examples, &state.config, &device, state.train.shards)?;
         let mut rngs: Vec<ChaCha8Rng> = (0..batches.len())
             .map(|i| ChaCha8Rng::seed_from_u64(step_seed(seed, step, model_stream(i))))
             .collect();
