@@ -110,29 +110,14 @@ mod tests {
     use super::*;
     use crate::model::config::Variant;
     use crate::model::training::{init_network, Stage, Trainer};
-    use crate::sim::SampleOptions;
-    use crate::train::data::ExampleMaker;
+    use crate::train::data::sim_only_maker;
     use crate::train::pipeline::step_rng;
     use burn::module::{ModuleVisitor, Param};
     use burn::prelude::*;
     use rand::SeedableRng;
 
     fn examples(count: usize, seed: u64) -> Vec<crate::model::training::TrainingExample> {
-        let maker = ExampleMaker {
-            sim: SampleOptions {
-                racks: 2,
-                points_action: 32,
-                points_anchor: 40,
-                augment: true,
-                mug_pose: Default::default(),
-                max_tilt_rad: None,
-                crop: None,
-            },
-            demos: None,
-            episode_share: 0.0,
-            rack_mix: Vec::new(),
-        };
-        maker.batch(count, &mut step_rng(seed, 0))
+        sim_only_maker(32, 40).batch(count, &mut step_rng(seed, 0))
     }
 
     /// Every parameter's gradient, flattened, in visiting order.

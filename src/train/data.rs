@@ -193,6 +193,25 @@ pub fn example_from_demo(
     }
 }
 
+/// A maker of augmented 2-rack sim examples only, with these point budgets (for tests).
+#[cfg(test)]
+pub(crate) fn sim_only_maker(points_action: usize, points_anchor: usize) -> ExampleMaker {
+    ExampleMaker {
+        sim: SampleOptions {
+            racks: 2,
+            points_action,
+            points_anchor,
+            augment: true,
+            mug_pose: Default::default(),
+            max_tilt_rad: None,
+            crop: None,
+        },
+        demos: None,
+        episode_share: 0.0,
+        rack_mix: Vec::new(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -230,20 +249,7 @@ mod tests {
 
     #[test]
     fn batches_are_deterministic_per_rng_seed() {
-        let maker = ExampleMaker {
-            sim: SampleOptions {
-                racks: 2,
-                points_action: 32,
-                points_anchor: 32,
-                augment: true,
-                mug_pose: Default::default(),
-                max_tilt_rad: None,
-                crop: None,
-            },
-            demos: None,
-            episode_share: 0.0,
-            rack_mix: Vec::new(),
-        };
+        let maker = sim_only_maker(32, 32);
         let a = maker.batch(2, &mut step_rng(3, 5));
         let b = maker.batch(2, &mut step_rng(3, 5));
         let c = maker.batch(2, &mut step_rng(3, 6));
