@@ -156,9 +156,10 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
                     TrainingExample::from_observation(observation(s), pose)
                 })
                 .collect();
-            // `train-shards`: the batch in one shard per thread of the pool (data-parallel).
+            // `train-shards`: the batch in one shard per thread of the pool (data-parallel;
+            // `shard_batches` makes no more shards than examples).
             let shards = if name == "train-shards" {
-                rayon::current_num_threads().clamp(1, arg.max(1))
+                rayon::current_num_threads()
             } else {
                 1
             };

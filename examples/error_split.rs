@@ -10,11 +10,26 @@
 //! each subset's placement on the first sample's peg against the error of their mean rotation
 //! (does averaging over resampled inputs remove error, or is it a bias of the scene?).
 
-use nalgebra::{Point3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use taxposed::geometry::pose_error::{displacement_m, pose_error};
 use taxposed::infer::Predictor;
 use taxposed::sim::episode_gen::episode_rng;
 use taxposed::sim::scene::{Scene, HANG_GAP_M};
 use taxposed::sim::{episode_with_mug, MugPose, Split};
+
+/// The index of the pose in `poses` that puts the observed point `at_m` nearest to where `pose`
+/// puts it ([`displacement_m`]); `None` when `poses` is empty.
+fn nearest<'a>(
+    poses: impl Iterator<Item = &'a Isometry3<f64>>,
+    pose: &Isometry3<f64>,
+    at_m: &Point3<f64>,
+) -> Option<usize> {
+    poses
+        .map(|p| displacement_m(p, pose, at_m))
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i)
+}
 
 fn twist_deg(q: &UnitQuaternion<f64>, axis: &Vector3<f64>) -> f64 {
     let v = Vector3::new(q.i, q.j, q.k);
@@ -52,16 +67,9 @@ fn main() -> anyhow::Result<()> {
             .centroid_m()
             .ok_or_else(|| anyhow::anyhow!("{}: empty mug cloud", ep.name))?;
         let placed = t * centroid;
-        let (ti, target) = ep
-            .targets
-            .iter()
-            .enumerate()
-            .min_by(|a, b| {
-                let da = (a.1.transform * centroid - placed).norm();
-                let db = (b.1.transform * centroid - placed).norm();
-                da.total_cmp(&db)
-            })
+        let ti = nearest(ep.targets.iter().map(|g| &g.transform), &t, &centroid)
             .ok_or_else(|| anyhow::anyhow!("{}: no targets", ep.name))?;
+        let target = &ep.targets[ti];
         let h = &hangs[ti];
         anyhow::ensure!(h.name == target.name, "{}: targets out of order", ep.name);
         // The observed pose implied by this scene; it must agree over every target.
@@ -80,7 +88,7 @@ fn main() -> anyhow::Result<()> {
                 * q)
                 .angle()
                 .to_degrees();
-        let pe = taxposed::geometry::pose_error::pose_error(&t, &target.transform);
+        let pe = pose_error(&t, &target.transform);
         let c_err = placed - target.transform * centroid;
         let along = c_err.dot(&d);
         let across = (c_err - d * along).norm();
@@ -148,16 +156,13 @@ fn subset_spread(
             .centroid_m()
             .ok_or_else(|| anyhow::anyhow!("{}: empty mug cloud", ep.name))?;
         let full = predictor.predict(&ep.observation, 16, seed)?;
-        let placed = full.samples[0].transform * centroid;
-        let target = ep
-            .targets
-            .iter()
-            .min_by(|a, b| {
-                let da = (a.transform * centroid - placed).norm();
-                let db = (b.transform * centroid - placed).norm();
-                da.total_cmp(&db)
-            })
-            .ok_or_else(|| anyhow::anyhow!("{}: no targets", ep.name))?;
+        let ti = nearest(
+            ep.targets.iter().map(|g| &g.transform),
+            &full.samples[0].transform,
+            &centroid,
+        )
+        .ok_or_else(|| anyhow::anyhow!("{}: no targets", ep.name))?;
+        let target = &ep.targets[ti];
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0xabc);
         let mut vecs = Vec::new();
         for s in 0..subsets {
@@ -167,11 +172,12 @@ fn subset_spread(
                 cloud.colors = None;
             }
             let p = predictor.predict(&obs, 16, seed + 7919 * (s as u64 + 1))?;
-            let Some(best) = p.samples.iter().min_by(|a, b| {
-                let da = (a.transform * centroid - target.transform * centroid).norm();
-                let db = (b.transform * centroid - target.transform * centroid).norm();
-                da.total_cmp(&db)
-            }) else {
+            let Some(best) = nearest(
+                p.samples.iter().map(|s| &s.transform),
+                &target.transform,
+                &centroid,
+            )
+            .map(|k| &p.samples[k]) else {
                 continue;
             };
             let q = best.transform.rotation * target.transform.rotation.inverse();
