@@ -51,8 +51,7 @@ pub fn log_static(rec: &RecordingStream) -> Result<(), LogError> {
 
 /// Log episode number `index` of the run: scene, prior, posterior, targets, the K samples, all
 /// placements and the metrics. `analysis` comes from [`EpisodeAnalysis::new`] on the same
-/// episode and prediction. Sets the calling thread's `episode` and `sample` times. The same
-/// as [`log_observed`] followed by [`log_judged`].
+/// episode and prediction. Sets the calling thread's `episode` and `sample` times.
 pub fn log_episode(
     rec: &RecordingStream,
     index: usize,
@@ -60,22 +59,7 @@ pub fn log_episode(
     prediction: &Prediction,
     analysis: &EpisodeAnalysis,
 ) -> Result<(), LogError> {
-    check_analysis(prediction, analysis)?;
-    log_observed(rec, index, episode, prediction)?;
-    log_judged(rec, index, episode, prediction, analysis)
-}
-
-/// The first part of [`log_episode`], which needs no oracle verdict: the previous episode's
-/// entities cleared, the observed scene, the prior p(z|X) and the targets. `viz` logs it (and
-/// flushes it, so the recording's encoding overlaps the oracle) before the oracle runs.
-/// Checks the prediction's shapes first, so that a bad prediction logs nothing.
-pub fn log_observed(
-    rec: &RecordingStream,
-    index: usize,
-    episode: &Episode,
-    prediction: &Prediction,
-) -> Result<(), LogError> {
-    check_shapes(prediction)?;
+    check_shapes(prediction, analysis)?;
     rec.set_time_sequence(paths::TIMELINE_EPISODE, index as i64);
     rec.set_time_sequence(paths::TIMELINE_SAMPLE, 0);
     if index > 0 {
@@ -86,22 +70,6 @@ pub fn log_observed(
     log_scene(rec, episode)?;
     log_prior(rec, prediction)?;
     log_targets(rec, episode)?;
-    Ok(())
-}
-
-/// The rest of [`log_episode`], after [`log_observed`] of the same `index`: all placements,
-/// the bar charts, the latent sweep, the summary and the K samples, coloured and explained by
-/// the oracle's verdicts in `analysis`.
-pub fn log_judged(
-    rec: &RecordingStream,
-    index: usize,
-    episode: &Episode,
-    prediction: &Prediction,
-    analysis: &EpisodeAnalysis,
-) -> Result<(), LogError> {
-    check_analysis(prediction, analysis)?;
-    rec.set_time_sequence(paths::TIMELINE_EPISODE, index as i64);
-    rec.set_time_sequence(paths::TIMELINE_SAMPLE, 0);
     log_all_placements(rec, episode, prediction, analysis)?;
     log_bar_charts(rec, analysis)?;
     if let Some(sweep) = &analysis.sweep {
@@ -123,7 +91,7 @@ pub fn log_judged(
     Ok(())
 }
 
-fn check_shapes(prediction: &Prediction) -> Result<(), LogError> {
+fn check_shapes(prediction: &Prediction, analysis: &EpisodeAnalysis) -> Result<(), LogError> {
     let (na, nb) = (
         prediction.action_points_m.len(),
         prediction.anchor_points_m.len(),
@@ -153,11 +121,6 @@ fn check_shapes(prediction: &Prediction) -> Result<(), LogError> {
             }
         }
     }
-    Ok(())
-}
-
-fn check_analysis(prediction: &Prediction, analysis: &EpisodeAnalysis) -> Result<(), LogError> {
-    check_shapes(prediction)?;
     if analysis.samples.len() != prediction.samples.len() {
         return Err(LogError::Shape(format!(
             "analysis has {} samples, prediction {}",

@@ -27,6 +27,6 @@ mod tests;
 
 pub use analysis::{EpisodeAnalysis, SampleAnalysis, Verdict};
 pub use blueprint::LayoutSpec;
-pub use log::{log_episode, log_judged, log_observed, LogError};
+pub use log::{log_episode, LogError};
 pub use output::{Finished, Output, OutputError, Recording};
 pub use serve::{ServeConfig, ServeError, Serving};

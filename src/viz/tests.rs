@@ -286,37 +286,6 @@ fn shape_mismatch_is_an_error_not_a_panic() {
 }
 
 #[test]
-fn logging_in_two_parts_with_a_flush_between_records_what_one_call_does() {
-    // `viz` logs what needs no verdict, flushes, runs the oracle, then logs the rest.
-    let (ep, pred) = synthetic(4);
-    let a = EpisodeAnalysis::new(&ep, &pred, &verdicts(4));
-    let one = record(&ep, &pred, &a).content();
-    let (rec, storage) = Recording::memory("test").unwrap();
-    super::log_observed(rec.stream(), 0, &ep, &pred).unwrap();
-    rec.stream().flush_async().unwrap();
-    super::log_judged(rec.stream(), 0, &ep, &pred, &a).unwrap();
-    rec.finish().unwrap();
-    let two = Readback::from_msgs(storage.take()).unwrap().content();
-    assert!(one.len() > 100, "{}", one.len());
-    assert_eq!(one, two);
-}
-
-#[test]
-fn a_bad_prediction_logs_nothing_before_the_oracle() {
-    let (ep, mut pred) = synthetic(2);
-    pred.samples[0].flow_action_m.pop();
-    let (rec, storage) = Recording::memory("test").unwrap();
-    let err = super::log_observed(rec.stream(), 0, &ep, &pred).unwrap_err();
-    assert!(err.to_string().contains("flow_action_m"), "{err}");
-    rec.finish().unwrap();
-    let (empty, empty_storage) = Recording::memory("test").unwrap();
-    empty.finish().unwrap();
-    let logged = Readback::from_msgs(storage.take()).unwrap().content();
-    let nothing = Readback::from_msgs(empty_storage.take()).unwrap().content();
-    assert_eq!(logged, nothing);
-}
-
-#[test]
 fn no_targets_no_oracle_still_logs() {
     let (mut ep, pred) = synthetic(3);
     ep.targets.clear();

@@ -14,7 +14,7 @@ use taxposed::infer::Prediction;
 use taxposed::sim::{Oracle, SimError};
 use taxposed::viz::report::{EpisodeReport, InputError, Timing};
 use taxposed::viz::sweep::{LatentSweep, SweepAnalysis, SweepVerdicts};
-use taxposed::viz::{log_judged, log_observed, EpisodeAnalysis, LayoutSpec, Recording, Verdict};
+use taxposed::viz::{log_episode, EpisodeAnalysis, LayoutSpec, Recording, Verdict};
 
 /// What the model stage produces for one episode.
 pub struct Predicted {
@@ -129,28 +129,6 @@ pub fn run(
             let mut errors = Vec::new();
             let mut logged = 0usize;
             for mut item in log_rx {
-                // What needs no verdict is logged and flushed first, so that the recording's
-                // batching and encoding run on their threads while the oracle judges. The
-                // flush is at this fixed point, so the chunks do not depend on timing.
-                let t = Instant::now();
-                let observed =
-                    log_observed(stream, logged, &item.episode, &item.predicted.prediction)
-                        .map_err(anyhow::Error::from)
-                        .and_then(|()| {
-                            stream
-                                .flush_async()
-                                .map_err(|e| anyhow::anyhow!("recording: {e}"))
-                        });
-                if let Err(e) = observed {
-                    let e = e.context(format!("episode {}", item.index));
-                    report_error(
-                        &mut errors,
-                        &Input::Episode(item.episode.source.clone()),
-                        &e,
-                    );
-                    continue;
-                }
-                let observed_ms = ms(t);
                 stages.judge(&item.episode, &mut item.predicted);
                 let t = Instant::now();
                 let mut analysis = EpisodeAnalysis::new(
@@ -166,7 +144,7 @@ pub fn run(
                         &item.predicted.sweep_verdicts,
                     )
                 });
-                if let Err(e) = log_judged(
+                if let Err(e) = log_episode(
                     stream,
                     logged,
                     &item.episode,
@@ -193,7 +171,7 @@ pub fn run(
                     decode: pt.decode_ms,
                     oracle: item.predicted.oracle_ms,
                     sweep: analysis.sweep.as_ref().map_or(0.0, |sw| sw.wall_ms),
-                    log: observed_ms + ms(t),
+                    log: ms(t),
                     total: 0.0,
                 };
                 et.total =
