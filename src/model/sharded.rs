@@ -231,8 +231,7 @@ mod tests {
         let weights = LossWeights::for_stage(config.variant, Stage::Prior);
         let run = |shards: usize| {
             let mut t = Trainer::new(config.clone(), 11, Default::default()).expect("trainer");
-            let batches =
-                shard_batches(&ex, &config, &t.device().clone(), shards).expect("batches");
+            let batches = shard_batches(&ex, &config, t.device(), shards).expect("batches");
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(2)
                 .build()
