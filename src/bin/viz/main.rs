@@ -16,6 +16,15 @@ use std::time::Instant;
 use taxposed::viz::report::{Report, FORMAT};
 use taxposed::viz::{Output, Recording};
 
+/// `viz`'s allocator (`mimalloc` feature, on by default). glibc's malloc hands the decoder's
+/// freed buffers of a few MiB back to the kernel and faults them in again, zeroed; mimalloc
+/// keeps them. Measured on `recordings/2racks.mcap` (`benches/viz_ab.sh`, 15 alternations):
+/// wall median 357 → 332 ms, peak RSS about 70 → 150 MB (`docs/bench/session23_mimalloc.txt`).
+/// The training binary keeps the system allocator: its steps did not get faster.
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static GLOBAL_ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     match run() {
         Ok(code) => code,
