@@ -14,27 +14,15 @@
 mod model_support;
 
 use burn::prelude::*;
-use model_support::observation;
-use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3, Vector4};
-use rand::{Rng, SeedableRng};
+use model_support::{observation, random_rigid};
+use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use taxposed::episode::{Cloud, Observation};
 use taxposed::infer::{inference_device, Predictor};
 use taxposed::model::gumbel::{gumbel_hard, gumbel_noise};
 use taxposed::model::layers::{float_tensor, to_host};
 use taxposed::model::{ModelConfig, TaxPoseD, Variant};
-
-fn random_rigid(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
-    let q = Vector4::from_fn(|_, _| {
-        // Box–Muller: a normal 4-vector gives a uniform rotation.
-        let u1: f64 = rng.random_range(1e-12..1.0);
-        let u2: f64 = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    });
-    let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
-    let t = Vector3::from_fn(|_, _| rng.random_range(-0.5..0.5));
-    Isometry3::from_parts(Translation3::from(t), rot)
-}
 
 fn tensor(c: &Cloud) -> Tensor<3> {
     let flat: Vec<f32> = c.points_m.iter().flat_map(|p| [p.x, p.y, p.z]).collect();

@@ -7,11 +7,14 @@
 //! random rigid g_A and X_B by g_B (the ground truth becoming g_B · T · g_A⁻¹) changes neither,
 //! up to f32 rounding. The control: the paper's DGCNN network, whose gradients do change.
 
+mod model_support;
+
 use burn::module::{ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::prelude::*;
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector4};
-use rand::{Rng, SeedableRng};
+use model_support::random_rigid;
+use nalgebra::Isometry3;
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use taxposed::episode::Observation;
 use taxposed::infer::Predictor;
@@ -21,18 +24,6 @@ use taxposed::model::training::{
 };
 use taxposed::model::{ModelConfig, TaxPoseD, Variant};
 use taxposed::sim::training::{training_sample, MugPose, SampleOptions};
-
-fn random_rigid(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
-    let q = Vector4::from_fn(|_, _| {
-        // Box–Muller: a normal 4-vector gives a uniform rotation.
-        let u1: f64 = rng.random_range(1e-12..1.0);
-        let u2: f64 = rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    });
-    let rot = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
-    let t = Vector3::from_fn(|_, _| rng.random_range(-0.5..0.5));
-    Isometry3::from_parts(Translation3::from(t), rot)
-}
 
 /// Two augmented 2-rack sim examples at `config`'s point budgets.
 fn examples(config: &ModelConfig, seed: u64) -> Vec<TrainingExample> {

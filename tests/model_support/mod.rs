@@ -49,3 +49,16 @@ pub fn known_pose() -> Isometry3<f64> {
 pub fn iso_diff(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
     (a.to_homogeneous() - b.to_homogeneous()).abs().max()
 }
+
+/// A random rigid motion: a uniform rotation and a shift of up to ±0.5 m per axis.
+pub fn random_rigid(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
+    let q = nalgebra::Vector4::from_fn(|_, _| {
+        // Box–Muller: a normal 4-vector gives a uniform rotation.
+        let u1: f64 = rng.random_range(1e-12..1.0);
+        let u2: f64 = rng.random();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    });
+    let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+    let t = nalgebra::Vector3::from_fn(|_, _| rng.random_range(-0.5..0.5));
+    Isometry3::from_parts(Translation3::from(t), rot)
+}
