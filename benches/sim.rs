@@ -185,6 +185,8 @@ fn main() {
             mug_pose: Default::default(),
             max_tilt_rad: None,
             crop: None,
+            camera_view_share: 0.0,
+            camera_upright_share: 0.0,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut times = Vec::new();

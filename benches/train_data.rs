@@ -1,9 +1,11 @@
 //! Training data and eval costs on this machine: how fast one producer thread makes training
 //! batches, and what a test scene and an oracle check cost (the eval's budget).
 //!
-//! `cargo bench --bench train_data -- [--batches N] [--batch B] [--points P] [--scenes S]`
-//! (defaults: 20 batches of 8 examples, 256 points per object, 2-rack training scenes; 6 test
-//! scenes per rack count 1..=3, 16 oracle checks each at random perturbations of a target).
+//! `cargo bench --bench train_data -- [--batches N] [--batch B] [--points P] [--scenes S]
+//! [--camera-views PERCENT]` (defaults: 20 batches of 8 examples, 256 points per object, 2-rack
+//! training scenes, no camera-view examples (`train --camera-views`; half of those upright when
+//! given); 6 test scenes per rack count 1..=3, 16 oracle checks each at random perturbations of
+//! a target).
 
 mod common;
 
@@ -22,6 +24,7 @@ fn main() {
     let batch = get("--batch", 8) as usize;
     let points = get("--points", 256) as usize;
     let scenes = get("--scenes", 6);
+    let camera_view_share = get("--camera-views", 0).min(100) as f64 / 100.0;
     let opts = SampleOptions {
         racks: 2,
         points_action: points,
@@ -30,6 +33,8 @@ fn main() {
         mug_pose: Default::default(),
         max_tilt_rad: None,
         crop: None,
+        camera_view_share,
+        camera_upright_share: 0.5,
     };
 
     let make = move |_step: u64, rng: &mut taxposed::train::pipeline::StepRng| {
@@ -41,8 +46,9 @@ fn main() {
     };
     let per_batch_s = time_producer(0, batches, make.clone()).expect("infallible");
     println!(
-        "one producer: {:.1} ms per batch of {batch} (2 racks, {points}+{points} points) = {:.2} batches/s",
+        "one producer: {:.1} ms per batch of {batch} (2 racks, {points}+{points} points, {:.0}% camera views) = {:.2} batches/s",
         per_batch_s * 1e3,
+        camera_view_share * 100.0,
         1.0 / per_batch_s
     );
     let _ = step_rng(0, 0);

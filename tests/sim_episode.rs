@@ -87,6 +87,8 @@ fn training_samples_clamp_out_of_range_options() {
         mug_pose: Default::default(),
         max_tilt_rad: None,
         crop: None,
+        camera_view_share: 0.0,
+        camera_upright_share: 0.0,
     };
     let s = training_sample(&mut rng, &opts);
     assert_eq!(s.observation.action.len(), 1);

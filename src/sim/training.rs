@@ -10,7 +10,7 @@ use super::augment::{
     add_noise, ball_occlusion, downsample, plane_occlusion, random_direction, standard_normal,
     BALL_RADIUS_M, FPS_PROBABILITY, NOISE_SIGMA_M, OCCLUSION_PROBABILITY, PLANE_STANDOFF_M,
 };
-use super::clouds::sample_surface;
+use super::clouds::{camera_positions, camera_view, sample_surface};
 use super::scene::{Scene, MAX_RACKS};
 use super::surface_mesh::SurfaceMesh;
 use crate::episode::{Cloud, Observation, Target};
@@ -46,7 +46,20 @@ pub struct SampleOptions {
     /// demo placement moved by a random perturbation ([`RefineCrop`]), downsampled to
     /// `points_anchor`; `None`: the whole anchor (a first-stage sample).
     pub crop: Option<RefineCrop>,
+    /// Share of examples, in [0, 1], whose mug cloud is what the episodes' depth cameras
+    /// ([`camera_positions`] around the scene, [`camera_view`]) see of the mug in its X pose,
+    /// in place of whole-surface samples under a random plane occlusion (the paper's). Only
+    /// the mug's own surface occludes it (the racks of X are not in the view). 0: the paper's
+    /// augmentation only, with no extra random draw, so earlier runs are reproduced.
+    pub camera_view_share: f64,
+    /// Share of the camera-view examples, in [0, 1], whose mug stands upright in X
+    /// ([`MugPose::Upright`]); the others are posed by `mug_pose`.
+    pub camera_upright_share: f64,
 }
+
+/// Surface samples drawn per budgeted mug point before a camera view keeps the visible ones
+/// (about half of a mug's surface faces away from every camera).
+const CAMERA_OVERSAMPLE: usize = 4;
 
 impl Default for SampleOptions {
     fn default() -> Self {
@@ -58,6 +71,8 @@ impl Default for SampleOptions {
             mug_pose: MugPose::Arbitrary,
             max_tilt_rad: None,
             crop: None,
+            camera_view_share: 0.0,
+            camera_upright_share: 0.0,
         }
     }
 }
@@ -315,6 +330,21 @@ fn crop_around_perturbed(
     out
 }
 
+/// The X pose kind of a camera-view example, drawn with `opts.camera_view_share`; `None`: the
+/// paper's cloud (and no draw at all when the share is 0).
+fn camera_view_pose(rng: &mut impl Rng, opts: &SampleOptions) -> Option<MugPose> {
+    if opts.camera_view_share <= 0.0 || !rng.random_bool(opts.camera_view_share.min(1.0)) {
+        return None;
+    }
+    let upright =
+        opts.camera_upright_share > 0.0 && rng.random_bool(opts.camera_upright_share.min(1.0));
+    Some(if upright {
+        MugPose::Upright
+    } else {
+        opts.mug_pose
+    })
+}
+
 /// Draws one training sample (see [`TrainingSample`] for the frames). Out-of-range options are
 /// clamped (racks to 1 ..= 8, point counts to at least 1).
 pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSample {
@@ -345,8 +375,31 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
         .into_iter()
         .map(|s| s.point_m)
         .collect();
+    // A camera-view example draws its X pose first and keeps what the cameras see of the
+    // mug there, mapped back to the demo pose (Y and X share points).
+    let camera_t0 = camera_view_pose(rng, opts).and_then(|pose| {
+        let t0 = action_motion(
+            rng,
+            pose,
+            opts.max_tilt_rad,
+            &demo.world_from_mug,
+            &centroid(&mug_points),
+            MAX_ACTION_OFFSET_M,
+        );
+        let observed = scene.mug.mesh.transformed(&(t0 * demo.world_from_mug));
+        let cameras = camera_positions(&scene.centre_m());
+        let seen = camera_view(&[observed], &[CAMERA_OVERSAMPLE * n_action], &cameras, rng);
+        let seen = seen.into_iter().next().unwrap_or_default();
+        // Too little in view (never seen for a procedural mug): the paper's cloud instead.
+        if seen.len() < n_action {
+            return None;
+        }
+        let y_from_x = t0.inverse();
+        mug_points = seen.iter().map(|p| y_from_x * p).collect();
+        Some(t0)
+    });
     let fps_probability = if opts.augment { FPS_PROBABILITY } else { 1.0 };
-    if opts.augment && rng.random_bool(OCCLUSION_PROBABILITY) {
+    if camera_t0.is_none() && opts.augment && rng.random_bool(OCCLUSION_PROBABILITY) {
         mug_points = plane_occlusion(&mug_points, PLANE_STANDOFF_M, n_action, rng);
     }
     if opts.augment && rng.random_bool(OCCLUSION_PROBABILITY) {
@@ -364,14 +417,17 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
     }
 
     // X from Y.
-    let world_from_mug_x_from_y = action_motion(
-        rng,
-        opts.mug_pose,
-        opts.max_tilt_rad,
-        &demo.world_from_mug,
-        &centroid(&mug_points),
-        MAX_ACTION_OFFSET_M,
-    );
+    let world_from_mug_x_from_y = match camera_t0 {
+        Some(t0) => t0,
+        None => action_motion(
+            rng,
+            opts.mug_pose,
+            opts.max_tilt_rad,
+            &demo.world_from_mug,
+            &centroid(&mug_points),
+            MAX_ACTION_OFFSET_M,
+        ),
+    };
     let anchor_x_from_y = random_anchor_motion(rng, &centroid(&rack_points));
     let t0 = world_from_mug_x_from_y;
     let t1 = anchor_x_from_y;
@@ -420,6 +476,8 @@ mod tests {
                 mug_pose: Default::default(),
                 max_tilt_rad: None,
                 crop: Some(crop),
+                camera_view_share: 0.0,
+                camera_upright_share: 0.0,
             };
             let s = training_sample(&mut rng, &opts);
             assert_eq!(s.demo.anchor.len(), 192);
@@ -493,6 +551,8 @@ mod tests {
                 mug_pose: Default::default(),
                 max_tilt_rad: None,
                 crop: None,
+                camera_view_share: 0.0,
+                camera_upright_share: 0.0,
             };
             let s = training_sample(&mut rng, &opts);
             assert_eq!(s.observation.action.len(), 256);
@@ -624,6 +684,8 @@ mod tests {
             mug_pose: MugPose::Upright,
             max_tilt_rad: None,
             crop: None,
+            camera_view_share: 0.0,
+            camera_upright_share: 0.0,
         };
         let s = training_sample(&mut rng, &opts);
         let t = s.placed_from_observed;
@@ -640,5 +702,57 @@ mod tests {
         let b = training_sample(&mut ChaCha8Rng::seed_from_u64(3), &opts);
         assert_eq!(a.observation, b.observation);
         assert_eq!(a.placed_from_observed, b.placed_from_observed);
+    }
+
+    /// Points of X's mug cloud on the outside of a standing mug's bottom, which faces the
+    /// table (the plane z = [`UPRIGHT_LIFT_M`], to 1 µm: the inside floor lies higher by the
+    /// bottom's thickness, and the wall crosses that band with a vanishing share of its area),
+    /// over `seeds` examples of `opts` (no noise); and every example's mug point count.
+    fn bottom_points(opts: &SampleOptions, seeds: std::ops::Range<u64>) -> (usize, Vec<usize>) {
+        let mut bottom = 0;
+        let mut counts = Vec::new();
+        for seed in seeds {
+            let s = training_sample(&mut ChaCha8Rng::seed_from_u64(seed), opts);
+            let x = &s.observation.action.points_m;
+            bottom += x
+                .iter()
+                .filter(|p| (f64::from(p.z) - UPRIGHT_LIFT_M).abs() < 1e-6)
+                .count();
+            counts.push(x.len());
+            // Y and X still share points (X_A = T0 · Y_A): a rigid motion keeps distances.
+            let y = &s.demo.action.points_m;
+            assert_eq!(x.len(), y.len());
+            for i in 1..x.len() {
+                let (dx, dy) = ((x[i] - x[0]).norm(), (y[i] - y[0]).norm());
+                assert!((dx - dy).abs() < 1e-5, "X_A and Y_A part at point {i}");
+            }
+        }
+        (bottom, counts)
+    }
+
+    #[test]
+    fn camera_views_of_a_standing_mug_show_no_bottom_and_keep_the_point_budget() {
+        let opts = SampleOptions {
+            racks: 1,
+            points_action: 128,
+            points_anchor: 64,
+            augment: false,
+            mug_pose: MugPose::Upright,
+            camera_view_share: 1.0,
+            camera_upright_share: 1.0,
+            ..SampleOptions::default()
+        };
+        // The cameras stand 0.8 m above the table: none sees the bottom of a standing mug.
+        let (camera_bottom, counts) = bottom_points(&opts, 0..6);
+        assert_eq!(camera_bottom, 0);
+        assert!(counts.iter().all(|&n| n == 128), "{counts:?}");
+        // The paper's whole-surface cloud of the same standing mugs has points there (the
+        // control: the check can see a bottom).
+        let surface = SampleOptions {
+            camera_view_share: 0.0,
+            ..opts
+        };
+        let (surface_bottom, _) = bottom_points(&surface, 0..6);
+        assert!(surface_bottom >= 6, "{surface_bottom} bottom points");
     }
 }

@@ -205,6 +205,8 @@ pub(crate) fn sim_only_maker(points_action: usize, points_anchor: usize) -> Exam
             mug_pose: Default::default(),
             max_tilt_rad: None,
             crop: None,
+            camera_view_share: 0.0,
+            camera_upright_share: 0.0,
         },
         demos: None,
         episode_share: 0.0,
@@ -230,6 +232,8 @@ mod tests {
                 mug_pose: Default::default(),
                 max_tilt_rad: None,
                 crop: None,
+                camera_view_share: 0.0,
+                camera_upright_share: 0.0,
             },
         );
         let ex = example_from_demo(&s.demo, 32, 48, &mut rng);

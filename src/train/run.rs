@@ -492,6 +492,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
             mug_pose: state.train.mug_pose,
             max_tilt_rad: None,
             crop: state.config.refine_crop,
+            camera_view_share: state.train.camera_view_share,
+            camera_upright_share: state.train.camera_upright_share,
         },
         demos,
         episode_share: state.train.episode_share,

@@ -56,6 +56,15 @@ pub struct TrainConfig {
     /// on (see [`TrainConfig::max_tilt_at`]). Checkpoints written before this field read as 0.
     #[serde(default)]
     pub tilt_curriculum_steps: u64,
+    /// Share of sim examples whose mug cloud is the episode cameras' view of the mug in its X
+    /// pose (`sim::SampleOptions::camera_view_share`); 0 (and checkpoints written before this
+    /// field): the paper's whole-surface clouds only.
+    #[serde(default)]
+    pub camera_view_share: f64,
+    /// Share of those camera-view examples with the mug standing upright in X
+    /// (`sim::SampleOptions::camera_upright_share`).
+    #[serde(default)]
+    pub camera_upright_share: f64,
     /// Weights (`.bpk`, with the `.json` config beside it) the network started from instead
     /// of a random initialisation (`--init`; fine-tuning). The optimiser starts fresh.
     #[serde(default)]
@@ -108,6 +117,8 @@ impl TrainConfig {
             rack_mix: Vec::new(),
             mug_pose: MugPose::Arbitrary,
             tilt_curriculum_steps: 0,
+            camera_view_share: 0.0,
+            camera_upright_share: 0.0,
             init_weights: None,
             data_dir: None,
             episode_share: 0.5,
@@ -200,6 +211,11 @@ impl TrainConfig {
             (
                 (0.0..=1.0).contains(&self.episode_share),
                 "episode share must be in [0, 1]",
+            ),
+            (
+                (0.0..=1.0).contains(&self.camera_view_share)
+                    && (0.0..=1.0).contains(&self.camera_upright_share),
+                "camera-view shares must be in [0, 1]",
             ),
             (
                 self.checkpoint_every_s > 0.0,

@@ -77,6 +77,15 @@ pub struct TrainArgs {
     /// most 180°·step/N from upright, then any rotation (0: none).
     #[arg(long, default_value_t = 0)]
     pub tilt_curriculum_steps: u64,
+    /// Share of sim examples, in [0, 1], whose mug cloud is what the episodes' four depth
+    /// cameras see of the mug in its X pose, instead of the paper's whole-surface samples under
+    /// a random plane occlusion (0: the paper's only).
+    #[arg(long, default_value_t = 0.0)]
+    pub camera_views: f64,
+    /// Share of those camera-view examples, in [0, 1], with the mug standing upright in X (the
+    /// others posed by --mug-pose).
+    #[arg(long, default_value_t = 0.0)]
+    pub camera_upright: f64,
     /// Start from these weights (`.bpk`, trained with the same --config) instead of a random
     /// initialisation: fine-tuning, with a fresh optimiser and schedule.
     #[arg(long)]
@@ -163,6 +172,8 @@ pub fn run_train(args: TrainArgs) -> anyhow::Result<ExitCode> {
     train.rack_mix = args.rack_mix.clone();
     train.mug_pose = args.mug_pose;
     train.tilt_curriculum_steps = args.tilt_curriculum_steps;
+    train.camera_view_share = args.camera_views;
+    train.camera_upright_share = args.camera_upright;
     train.init_weights = args.init.clone();
     train.data_dir = args.data.clone();
     train.episode_share = args.data_share;
