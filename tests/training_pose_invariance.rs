@@ -175,7 +175,10 @@ fn pose_gaps(model: &TaxPoseD, config: &ModelConfig, base: &[TrainingExample]) -
         switching: switches.iter().filter(|&&s| s).count(),
         considered,
     };
+    // Which tensors are negligible depends on `grads` alone, so every call of `relative_gaps`
+    // gives `Some` at the same places.
     let mut per_tensor: Vec<Option<f32>> = vec![None; grads.len()];
+    let overall = grads.iter().flatten().fold(0.0f32, |m, g| m.max(g.abs()));
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for _ in 0..2 {
         let posed: Vec<TrainingExample> = base
@@ -186,10 +189,7 @@ fn pose_gaps(model: &TaxPoseD, config: &ModelConfig, base: &[TrainingExample]) -
         gaps.loss = gaps.loss.max((loss - loss_posed).abs() / loss);
         let posed_gaps = relative_gaps(&grads, &grads_posed);
         for (m, g) in per_tensor.iter_mut().zip(&posed_gaps) {
-            *m = match (*m, *g) {
-                (Some(a), Some(b)) => Some(a.max(b)),
-                (a, b) => a.or(b),
-            };
+            *m = g.map(|g| m.map_or(g, |m| m.max(g)));
         }
         let smooth = posed_gaps
             .into_iter()
@@ -198,7 +198,6 @@ fn pose_gaps(model: &TaxPoseD, config: &ModelConfig, base: &[TrainingExample]) -
             .filter_map(|(g, _)| g)
             .fold(0.0f32, f32::max);
         gaps.gradient = gaps.gradient.max(smooth);
-        let overall = grads.iter().flatten().fold(0.0f32, |m, g| m.max(g.abs()));
         let worst = grads
             .iter()
             .flatten()

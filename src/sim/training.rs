@@ -390,7 +390,7 @@ pub fn training_sample(rng: &mut impl Rng, opts: &SampleOptions) -> TrainingSamp
         let cameras = camera_positions(&scene.centre_m());
         let seen = camera_view(&[observed], &[CAMERA_OVERSAMPLE * n_action], &cameras, rng);
         let seen = seen.into_iter().next().unwrap_or_default();
-        // Too little in view (never seen for a procedural mug): the paper's cloud instead.
+        // Fewer points in view than the budget: this example takes the paper's cloud instead.
         if seen.len() < n_action {
             return None;
         }
