@@ -30,9 +30,18 @@ pub fn exp_f32(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.5;
     let e_r = p * r * r + r + 1.0;
-    // n ∈ [−126, 127] after the clamp, so n + 127 is a normal exponent.
-    let two_n = f32::from_bits(((n as i32 + 127) as u32) << 23);
-    e_r * two_n
+    e_r * two_n(n)
+}
+
+/// 2^n for an integer-valued `n` ∈ [−126, 127] (as `exp_f32` makes it), built in the exponent
+/// bits without a float-to-int conversion: n + 127 + 1.5·2^23 holds n + 127 ∈ [1, 254] in its
+/// low mantissa bits, and 23 places left they are the exponent field (the bits above shift
+/// out). An `as i32` here is a saturating conversion that stops the loop from vectorising
+/// (eight scalar conversions per vector, session 25); the result is the same bits (tested).
+#[inline(always)]
+fn two_n(n: f32) -> f32 {
+    const BIASED: f32 = 127.0 + 12_582_912.0;
+    f32::from_bits((n + BIASED).to_bits() << 23)
 }
 
 #[cfg(test)]
@@ -62,6 +71,15 @@ mod tests {
         // Exact where it must be.
         assert_eq!(exp_f32(0.0), 1.0);
         assert!(worst >= 1, "the sweep must reach inexact values");
+    }
+
+    #[test]
+    fn two_n_is_the_power_built_by_an_integer_conversion() {
+        for n in -126..=127 {
+            let reference = f32::from_bits(((n + 127) as u32) << 23);
+            assert_eq!(two_n(n as f32).to_bits(), reference.to_bits(), "2^{n}");
+            assert_eq!(two_n(n as f32), 2f32.powi(n));
+        }
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! Tensor shapes: `B` batch, `N` action points, `M` anchor points, `W` width; points are metres
 //! in the frame the caller gives (the [`crate::infer::Predictor`] centres the observation).
 
+pub mod attention_core;
 pub mod config;
 pub mod decoder;
 pub mod dgcnn;
@@ -14,6 +15,7 @@ pub mod fast_exp;
 pub mod gumbel;
 pub mod init;
 pub mod knn;
+pub mod lanes;
 pub mod layer_norm_rows;
 pub mod layers;
 pub mod losses;

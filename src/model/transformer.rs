@@ -3,9 +3,10 @@
 //! encoded other object, feed-forward), final LayerNorms, no dropout, no positional encoding.
 //! The decoder's cross-attention weights, averaged over heads, are the soft correspondence.
 
+use super::attention_core;
 use super::layers::RefLayerNorm;
 use super::matmul::{linear, matmul};
-use super::softmax_rows::{is_flex, softmax_last};
+use super::softmax_rows::softmax_last;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
@@ -55,19 +56,27 @@ impl Attention {
         weights: bool,
     ) -> (Tensor<3>, Option<Tensor<3>>) {
         let [b, lq, w] = query.dims();
-        let q = self.split(linear(&self.query, query));
-        let k = self.split(linear(&self.key, context.clone()));
-        let v = self.split(linear(&self.value, context));
-        // On Flex the scores go through the fused softmax ([`softmax_last`]): under autodiff
-        // burn's `attention` falls back to composed ops anyway, and without it burn's kernel
-        // calls libm's exp per score (a tenth of the inference time), where ours vectorises.
-        let (ctx, avg) = if weights || is_flex(&q) {
+        let q = linear(&self.query, query);
+        let k = linear(&self.key, context.clone());
+        let v = linear(&self.value, context);
+        // On Flex the core runs as two fused kernels on the unsplit projections
+        // ([`attention_core`]): a tenth or more of a training step was the composed ops'
+        // passes and allocations over the `[B, heads, L_q, L_k]` scores.
+        if let Some(att) = attention_core::probabilities(&q, &k, self.heads) {
+            if let Some(ctx) = attention_core::context(&att, &v) {
+                let lk = att.dims()[3];
+                let avg = weights.then(|| att.mean_dim(1).reshape([b, lq, lk]));
+                return (linear(&self.output, ctx), avg);
+            }
+        }
+        let (q, k, v) = (self.split(q), self.split(k), self.split(v));
+        let (ctx, avg) = if weights {
             let dh = (w / self.heads) as f64;
             let scores = matmul(q, k.swap_dims(2, 3)).div_scalar(dh.sqrt());
             let att = softmax_last(scores);
             let ctx = matmul(att.clone(), v);
             let lk = att.dims()[3];
-            (ctx, weights.then(|| att.mean_dim(1).reshape([b, lq, lk])))
+            (ctx, Some(att.mean_dim(1).reshape([b, lq, lk])))
         } else {
             (
                 attention(q, k, v, None, None, AttentionModuleOptions::default()),

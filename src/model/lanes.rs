@@ -1,0 +1,204 @@
+//! Row kernels of the attention softmax with lane-parallel reductions, compiled a second time
+//! for AVX2 and chosen at run time.
+//!
+//! A sum written `row.iter().sum()` is one chain of dependent additions (the compiler may not
+//! reorder float adds), and the crate is built for baseline x86-64 (SSE2), so a softmax row of
+//! 192 scores cost several times its arithmetic (session 25: 4 ms of the 5.5 ms of a 192 × 192
+//! attention's weights, next to 1.4 ms of gemm). Here sums, maxima and dot products run in
+//! [`LANES`] independent accumulators combined in a fixed order, and each kernel has an AVX2
+//! copy (`#[target_feature]`, picked by `is_x86_feature_detected!`, so the binary still runs on
+//! CPUs without it). Both copies do the same IEEE operations in the same order (no FMA
+//! contraction), so the values do not depend on which one ran (tested).
+
+/// Independent accumulators of a reduction.
+pub const LANES: usize = 8;
+
+#[inline(always)]
+fn lane_sum(x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += v;
+        }
+    }
+    let tail: f32 = chunks.remainder().iter().sum();
+    combine(acc) + tail
+}
+
+#[inline(always)]
+fn lane_dot(x: &[f32], y: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let (mut cx, mut cy) = (x.chunks_exact(LANES), y.chunks_exact(LANES));
+    for (a, b) in (&mut cx).zip(&mut cy) {
+        for ((s, &u), &v) in acc.iter_mut().zip(a).zip(b) {
+            *s += u * v;
+        }
+    }
+    let tail: f32 = cx
+        .remainder()
+        .iter()
+        .zip(cy.remainder())
+        .map(|(u, v)| u * v)
+        .sum();
+    combine(acc) + tail
+}
+
+#[inline(always)]
+fn lane_max(x: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let mut chunks = x.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a = a.max(v);
+        }
+    }
+    let tail = chunks
+        .remainder()
+        .iter()
+        .copied()
+        .fold(f32::NEG_INFINITY, f32::max);
+    acc.into_iter().fold(tail, f32::max)
+}
+
+#[inline(always)]
+fn combine(a: [f32; LANES]) -> f32 {
+    ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]))
+}
+
+#[inline(always)]
+fn softmax_body(block: &mut [f32], row: usize) {
+    for r in block.chunks_mut(row.max(1)) {
+        let max = lane_max(r);
+        for s in r.iter_mut() {
+            *s = super::fast_exp::exp_f32(*s - max);
+        }
+        let inv = 1.0 / lane_sum(r);
+        r.iter_mut().for_each(|s| *s *= inv);
+    }
+}
+
+#[inline(always)]
+fn softmax_backward_body(out: &mut [f32], p: &[f32], dp: &[f32], row: usize) {
+    let row = row.max(1);
+    for ((o, pr), gr) in out.chunks_mut(row).zip(p.chunks(row)).zip(dp.chunks(row)) {
+        let dot = lane_dot(pr, gr);
+        for ((oi, &pi), &gi) in o.iter_mut().zip(pr).zip(gr) {
+            *oi = pi * (gi - dot);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn softmax_avx2(block: &mut [f32], row: usize) {
+    softmax_body(block, row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn softmax_backward_avx2(out: &mut [f32], p: &[f32], dp: &[f32], row: usize) {
+    softmax_backward_body(out, p, dp, row)
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// In place, each `row`-long row of `block` (row-major): `softmax(x)`.
+pub fn softmax_rows(block: &mut [f32], row: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked above).
+        return unsafe { softmax_avx2(block, row) };
+    }
+    softmax_body(block, row)
+}
+
+/// The gradient of [`softmax_rows`] at its output `p`, for the output gradient `dp` (same
+/// `row`-long rows): `out = p ⊙ (dp − Σ_row dp ⊙ p)`.
+pub fn softmax_backward_rows(out: &mut [f32], p: &[f32], dp: &[f32], row: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked above).
+        return unsafe { softmax_backward_avx2(out, p, dp, row) };
+    }
+    softmax_backward_body(out, p, dp, row)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        (0..n)
+            .map(|i| {
+                let x = (i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed);
+                (x % 10_000) as f32 / 1_000.0 - 5.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn softmax_rows_match_the_plain_formula_and_sum_to_one() {
+        // Rows of 19: two full lane chunks and a tail.
+        let (row, x) = (19, values(19 * 4, 3));
+        let mut ours = x.clone();
+        softmax_rows(&mut ours, row);
+        for (o, r) in ours.chunks(row).zip(x.chunks(row)) {
+            let scaled: Vec<f64> = r.iter().map(|&v| v as f64).collect();
+            let max = scaled.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let sum: f64 = scaled.iter().map(|v| (v - max).exp()).sum();
+            for (a, s) in o.iter().zip(&scaled) {
+                assert!((*a as f64 - (s - max).exp() / sum).abs() < 1e-6);
+            }
+            assert!((o.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn the_backward_is_the_softmax_jacobian_product() {
+        let row = 11;
+        let mut p = values(row * 3, 5);
+        softmax_rows(&mut p, row);
+        let dp = values(row * 3, 9);
+        let mut ours = vec![0.0; p.len()];
+        softmax_backward_rows(&mut ours, &p, &dp, row);
+        for ((o, pr), gr) in ours.chunks(row).zip(p.chunks(row)).zip(dp.chunks(row)) {
+            for i in 0..row {
+                // Σ_j dp_j ∂p_j/∂x_i with ∂p_j/∂x_i = p_j (δ_ij − p_i).
+                let exact: f64 = (0..row)
+                    .map(|j| {
+                        let delta = if i == j { 1.0 } else { 0.0 };
+                        gr[j] as f64 * pr[j] as f64 * (delta - pr[i] as f64)
+                    })
+                    .sum::<f64>();
+                assert!((o[i] as f64 - exact).abs() < 1e-5, "{} vs {exact}", o[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn the_avx2_copies_give_the_same_bits_as_the_baseline() {
+        if !has_avx2() {
+            return;
+        }
+        let (row, x) = (37, values(37 * 6, 1));
+        let (mut base, mut wide) = (x.clone(), x.clone());
+        softmax_body(&mut base, row);
+        softmax_rows(&mut wide, row);
+        assert_eq!(base, wide);
+        let dp = values(x.len(), 2);
+        let (mut gb, mut gw) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+        softmax_backward_body(&mut gb, &base, &dp, row);
+        softmax_backward_rows(&mut gw, &base, &dp, row);
+        assert_eq!(gb, gw);
+    }
+}
