@@ -10,6 +10,33 @@
 //! CPUs without it). Both copies do the same IEEE operations in the same order (no FMA
 //! contraction), so the values do not depend on which one ran (tested).
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Defines a function twice: as written (baseline x86-64 or any other target) and compiled for
+/// AVX2 (`#[target_feature]`: closures written in the body, such as rayon's per-row tasks,
+/// inherit it, and `#[inline(always)]` helpers are inlined into it); the function runs the AVX2
+/// copy where [`has_avx2`]. Both copies do the same IEEE operations in the same order (no FMA
+/// contraction without fast-math), so they give the same bits; only the vector width differs.
+macro_rules! with_avx2 {
+    ($(#[$attr:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty $body:block) => {
+        $(#[$attr])*
+        $vis fn $name($($arg: $ty),*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                fn wide($($arg: $ty),*) -> $ret $body
+                if $crate::model::lanes::has_avx2() {
+                    // SAFETY: the CPU has AVX2 (checked just above).
+                    return unsafe { wide($($arg),*) };
+                }
+            }
+            fn base($($arg: $ty),*) -> $ret $body
+            base($($arg),*)
+        }
+    };
+}
+pub(crate) use with_avx2;
+
 /// Independent accumulators of a reduction.
 pub const LANES: usize = 8;
 
@@ -101,10 +128,42 @@ fn softmax_backward_avx2(out: &mut [f32], p: &[f32], dp: &[f32], row: usize) {
     softmax_backward_body(out, p, dp, row)
 }
 
-fn has_avx2() -> bool {
+/// Set by [`set_baseline_only`]: every kernel takes its baseline copy.
+static BASELINE_ONLY: AtomicBool = AtomicBool::new(false);
+
+/// Makes every kernel of [`with_avx2`] run its baseline copy (`true`) or the AVX2 one where the
+/// CPU has it (`false`, the default). The values are the same either way (the tests compare
+/// them bit for bit); only the speed differs.
+pub fn set_baseline_only(on: bool) {
+    // Tests that toggle hold `TOGGLE`, so one test's baseline run is not another's AVX2 run.
+    BASELINE_ONLY.store(on, Ordering::Relaxed);
+}
+
+/// Held by the tests that run a kernel under both copies.
+#[cfg(test)]
+pub static TOGGLE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// `f` run with the AVX2 copies and then with the baseline ones (holding [`TOGGLE`]), or `None`
+/// on a CPU without AVX2, where there is one copy only.
+#[cfg(test)]
+pub fn both_copies<T>(f: impl Fn() -> T) -> Option<(T, T)> {
+    let _held = TOGGLE.lock().unwrap_or_else(|e| e.into_inner());
+    if !has_avx2() {
+        return None;
+    }
+    let wide = f();
+    set_baseline_only(true);
+    let base = f();
+    set_baseline_only(false);
+    Some((wide, base))
+}
+
+/// Whether the kernels run their AVX2 copies: this CPU has AVX2 (cached by the standard library
+/// after the first ask) and [`set_baseline_only`] is off.
+pub fn has_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2")
+        !BASELINE_ONLY.load(Ordering::Relaxed) && std::arch::is_x86_feature_detected!("avx2")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

@@ -10,6 +10,7 @@
 //! count). On Flex (with or without autodiff) the kernel runs; elsewhere the composed ops do.
 //! Tested against them in value and gradient.
 
+use super::lanes::with_avx2;
 use super::layers::{flex_tensor, flex_values};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
@@ -93,6 +94,7 @@ fn mean_std(r: &[f32]) -> (f32, f32) {
     (mean, (ss / (c - 1.0)).sqrt())
 }
 
+with_avx2! {
 fn forward(x: &FlexTensor, gamma: &FlexTensor, beta: &FlexTensor) -> (FlexTensor, RowStats) {
     let xs = flex_values(x);
     let (g, b) = (flex_values(gamma), flex_values(beta));
@@ -113,6 +115,7 @@ fn forward(x: &FlexTensor, gamma: &FlexTensor, beta: &FlexTensor) -> (FlexTensor
         });
     (flex_tensor(out, x.layout().shape().clone()), stats)
 }
+}
 
 #[derive(Debug)]
 struct LayerNormBackward;
@@ -127,48 +130,10 @@ impl Backward<Flex, 3> for LayerNormBackward {
         let (x, gamma, stats) = ops.state;
         let (xs, gs, gam) = (flex_values(&x), flex_values(&grad), flex_values(&gamma));
         let c = gam.len();
-        let cf = c as f32;
         // dγ and dβ: partial sums over fixed blocks of rows, added in block order.
-        let partials: Vec<Partial> = xs
-            .par_chunks(c * ROWS_PER_TASK)
-            .zip(gs.par_chunks(c * ROWS_PER_TASK))
-            .zip(stats.par_chunks(ROWS_PER_TASK))
-            .map(|((xb, gb), sb)| {
-                let (mut dg, mut db) = (vec![0.0f32; c], vec![0.0f32; c]);
-                for ((r, gr), &(mean, s)) in xb.chunks(c).zip(gb.chunks(c)).zip(sb) {
-                    for j in 0..c {
-                        dg[j] += gr[j] * (r[j] - mean) / s;
-                        db[j] += gr[j];
-                    }
-                }
-                (dg, db)
-            })
-            .collect();
+        let partials = gamma_beta_partials(&xs, &gs, &stats, c);
         if let Some(node) = node_x {
-            let mut dx = vec![0.0f32; xs.len()];
-            dx.par_chunks_mut(c)
-                .zip(xs.par_chunks(c).zip(gs.par_chunks(c)))
-                .zip(stats.par_iter())
-                .with_min_len(ROWS_PER_TASK)
-                .for_each(|((d, (r, gr)), &(mean, s))| {
-                    let sigma = s - STD_EPS;
-                    let (mut dy_sum, mut dy_dev) = (0.0f32, 0.0f32);
-                    for j in 0..c {
-                        let dy = gr[j] * gam[j];
-                        dy_sum += dy;
-                        dy_dev += dy * (r[j] - mean);
-                    }
-                    let dy_mean = dy_sum / cf;
-                    // A constant row has σ = 0: its spread term is taken as zero.
-                    let spread = if sigma > 0.0 {
-                        dy_dev / (s * s * (cf - 1.0) * sigma)
-                    } else {
-                        0.0
-                    };
-                    for j in 0..c {
-                        d[j] = (gr[j] * gam[j] - dy_mean) / s - (r[j] - mean) * spread;
-                    }
-                });
+            let dx = input_gradient(&xs, &gs, &gam, &stats);
             grads.register::<Flex>(node.id, flex_tensor(dx, x.layout().shape().clone()));
         }
         let sum_blocks = |pick: fn(&Partial) -> &Vec<f32>| {
@@ -187,6 +152,60 @@ impl Backward<Flex, 3> for LayerNormBackward {
             grads.register::<Flex>(node.id, sum_blocks(|p| &p.1));
         }
     }
+}
+
+with_avx2! {
+/// Per fixed block of [`ROWS_PER_TASK`] rows, the partial sums of dγ and dβ (`[C]` each).
+fn gamma_beta_partials(xs: &[f32], gs: &[f32], stats: &RowStats, c: usize) -> Vec<Partial> {
+    xs
+        .par_chunks(c * ROWS_PER_TASK)
+        .zip(gs.par_chunks(c * ROWS_PER_TASK))
+        .zip(stats.par_chunks(ROWS_PER_TASK))
+        .map(|((xb, gb), sb)| {
+            let (mut dg, mut db) = (vec![0.0f32; c], vec![0.0f32; c]);
+            for ((r, gr), &(mean, s)) in xb.chunks(c).zip(gb.chunks(c)).zip(sb) {
+                for j in 0..c {
+                    dg[j] += gr[j] * (r[j] - mean) / s;
+                    db[j] += gr[j];
+                }
+            }
+            (dg, db)
+        })
+        .collect()
+}
+}
+
+with_avx2! {
+/// dx of the rows `xs` (`[R, C]`) for the output gradient `gs`, γ `gam` and the rows' (μ, s).
+fn input_gradient(xs: &[f32], gs: &[f32], gam: &[f32], stats: &RowStats) -> Vec<f32> {
+    let c = gam.len();
+    let cf = c as f32;
+    let mut dx = vec![0.0f32; xs.len()];
+    dx.par_chunks_mut(c)
+        .zip(xs.par_chunks(c).zip(gs.par_chunks(c)))
+        .zip(stats.par_iter())
+        .with_min_len(ROWS_PER_TASK)
+        .for_each(|((d, (r, gr)), &(mean, s))| {
+            let sigma = s - STD_EPS;
+            let (mut dy_sum, mut dy_dev) = (0.0f32, 0.0f32);
+            for j in 0..c {
+                let dy = gr[j] * gam[j];
+                dy_sum += dy;
+                dy_dev += dy * (r[j] - mean);
+            }
+            let dy_mean = dy_sum / cf;
+            // A constant row has σ = 0: its spread term is taken as zero.
+            let spread = if sigma > 0.0 {
+                dy_dev / (s * s * (cf - 1.0) * sigma)
+            } else {
+                0.0
+            };
+            for j in 0..c {
+                d[j] = (gr[j] * gam[j] - dy_mean) / s - (r[j] - mean) * spread;
+            }
+        });
+    dx
+}
 }
 
 #[cfg(test)]
@@ -237,6 +256,28 @@ mod tests {
         );
         let ours = layer_norm_rows(plain.clone(), g.clone(), b.clone());
         assert!(max_abs_diff(ours, composed(plain, g, b)) < 1e-5);
+    }
+
+    #[test]
+    fn the_avx2_and_the_baseline_copies_give_the_same_bits() {
+        let run = || {
+            let device = Device::flex().autodiff();
+            let x = normal([2, 70, 12], 0.5, 2.0, 1, &device).require_grad();
+            let g = normal([12], 1.0, 0.3, 2, &device).require_grad();
+            let b = normal([12], 0.0, 0.3, 3, &device).require_grad();
+            let w = normal([2, 70, 12], 0.0, 1.0, 4, &device);
+            let y = fused(&x, &g, &b).expect("autodiff flex");
+            let grads = (y.clone() * w).sum().backward();
+            let mut values = vec![to_host(y.inner())];
+            values.push(to_host(x.grad(&grads).expect("dx")));
+            values.push(to_host(g.grad(&grads).expect("dγ")));
+            values.push(to_host(b.grad(&grads).expect("dβ")));
+            values
+        };
+        match crate::model::lanes::both_copies(run) {
+            Some((wide, base)) => assert_eq!(wide, base),
+            None => eprintln!("no AVX2 on this CPU: one copy only, nothing to compare"),
+        }
     }
 
     #[test]

@@ -19,6 +19,7 @@
 //! [`composed_points`]) does, with the same values. The tests hold the kernel to the reference
 //! (forward to 1e-5, gradients against the reference's and against finite differences).
 
+use super::lanes::with_avx2;
 use super::layers::{flex_tensor, flex_values};
 use super::vector_neurons::vn_leaky_relu;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -313,6 +314,7 @@ struct SplitState {
     graph: HostGraph,
 }
 
+with_avx2! {
 fn split_forward(s: &SplitState) -> Vec<f32> {
     let own = flex_values(&s.own);
     let nb = flex_values(&s.neighbour);
@@ -340,7 +342,9 @@ fn split_forward(s: &SplitState) -> Vec<f32> {
         );
     out
 }
+}
 
+with_avx2! {
 /// Gradients of `own` and `neighbour` (`[B·N, 3, 2C]` each) from the output's `[B·N, 3, C]`.
 fn split_backward(s: &SplitState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let own = flex_values(&s.own);
@@ -386,6 +390,7 @@ fn split_backward(s: &SplitState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
         run(0, rows, &mut g_own, &mut g_nb, 0);
     }
     (g_own, g_nb)
+}
 }
 
 #[derive(Debug)]
@@ -466,6 +471,7 @@ fn point_edge(xi: [f32; 3], xj: [f32; 3], cr: [f32; 3], w: &[f32], out: &mut [f3
     }
 }
 
+with_avx2! {
 fn points_forward(s: &PointsState) -> Vec<f32> {
     let p = flex_values(&s.points);
     let w = flex_values(&s.mix);
@@ -492,7 +498,9 @@ fn points_forward(s: &PointsState) -> Vec<f32> {
         );
     out
 }
+}
 
+with_avx2! {
 /// Gradients of `points` `[B·N, 3]` and `mix` `[3, 2C]` from the output's `[B·N, 3, C]`.
 ///
 /// Per edge only the cross-product term needs the edge itself; the x_i and x_j terms are
@@ -577,6 +585,7 @@ fn points_backward(s: &PointsState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
         run(0, rows, &mut g_p, &mut g_w);
     }
     (g_p, g_w)
+}
 }
 
 #[derive(Debug)]
@@ -700,6 +709,25 @@ mod tests {
         .into_iter()
         .map(|t| t.inner())
         .collect()
+    }
+
+    #[test]
+    fn the_avx2_and_the_baseline_copies_give_the_same_bits() {
+        let run = || {
+            let device = Device::flex();
+            let x = inputs(&device);
+            let g = graph(&x.points);
+            let split = fused_split(&x.own, &x.neighbour, &g).expect("flex");
+            let points = fused_points(&x.points, &x.mix, &g).expect("flex");
+            let mut values = vec![to_host(split.reshape([B * N, 3 * C]))];
+            values.push(to_host(points.reshape([B * N, 3 * C])));
+            values.extend(gradients(true).into_iter().map(to_host));
+            values
+        };
+        match crate::model::lanes::both_copies(run) {
+            Some((wide, base)) => assert_eq!(wide, base),
+            None => eprintln!("no AVX2 on this CPU: one copy only, nothing to compare"),
+        }
     }
 
     #[test]

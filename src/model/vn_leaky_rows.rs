@@ -10,6 +10,7 @@
 //! [`super::vn_edge_mean`], one "edge" per point). On Flex (with or without autodiff) the
 //! kernel runs; elsewhere the composed ops do. Tested against them in value and gradient.
 
+use super::lanes::with_avx2;
 use super::layers::{flex_tensor, flex_values};
 use super::vector_neurons::vn_leaky_relu;
 use super::vn_edge_mean::{accumulate_leaky, edge_gradient};
@@ -65,6 +66,7 @@ fn fused<const D: usize>(e: &Tensor<D>) -> Option<Tensor<D>> {
     None
 }
 
+with_avx2! {
 /// The forward: `[R, 3, 2C]` → `[R, 3, C]` values.
 fn forward(e: &FlexTensor) -> Vec<f32> {
     let es = flex_values(e);
@@ -77,6 +79,7 @@ fn forward(e: &FlexTensor) -> Vec<f32> {
         .with_min_len(ROWS_PER_TASK)
         .for_each(|(o, r)| accumulate_leaky(r, o));
     out
+}
 }
 
 #[derive(Debug)]
@@ -93,20 +96,28 @@ impl Backward<Flex, 1> for LeakyRowsBackward {
             return;
         };
         let e = ops.state;
-        let (es, gs) = (flex_values(&e), flex_values(&grad));
-        let shape = e.layout().shape().clone();
-        let c2 = shape[shape.num_dims() - 1];
-        let (row_in, row_out) = (3 * c2, 3 * c2 / 2);
-        let mut ge = vec![0.0f32; es.len()];
-        ge.par_chunks_mut(row_in.max(1))
-            .zip(
-                es.par_chunks(row_in.max(1))
-                    .zip(gs.par_chunks(row_out.max(1))),
-            )
-            .with_min_len(ROWS_PER_TASK)
-            .for_each(|(g_in, (r, g_out))| edge_gradient(r, g_out, 1.0, g_in));
-        grads.register::<Flex>(node.id, flex_tensor(ge, shape));
+        let ge = backward_values(&e, &grad);
+        grads.register::<Flex>(node.id, flex_tensor(ge, e.layout().shape().clone()));
     }
+}
+
+with_avx2! {
+/// The gradient of the input `e` `[R, 3, 2C]` from the output's `grad` `[R, 3, C]`.
+fn backward_values(e: &FlexTensor, grad: &FlexTensor) -> Vec<f32> {
+    let (es, gs) = (flex_values(e), flex_values(grad));
+    let shape = e.layout().shape();
+    let c2 = shape[shape.num_dims() - 1];
+    let (row_in, row_out) = (3 * c2, 3 * c2 / 2);
+    let mut ge = vec![0.0f32; es.len()];
+    ge.par_chunks_mut(row_in.max(1))
+        .zip(
+            es.par_chunks(row_in.max(1))
+                .zip(gs.par_chunks(row_out.max(1))),
+        )
+        .with_min_len(ROWS_PER_TASK)
+        .for_each(|(g_in, (r, g_out))| edge_gradient(r, g_out, 1.0, g_in));
+    ge
+}
 }
 
 #[cfg(test)]
