@@ -24,6 +24,7 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::NodeId;
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
@@ -190,6 +191,18 @@ unsafe fn product(
     }
 }
 
+/// Registers `values` (shaped like `like`) as the gradient of node `id`, where both are there.
+fn register(
+    grads: &mut Gradients,
+    id: Option<NodeId>,
+    values: Option<Vec<f32>>,
+    like: &FlexTensor,
+) {
+    if let (Some(id), Some(values)) = (id, values) {
+        grads.register::<Flex>(id, flex_tensor(values, like.layout().shape().clone()));
+    }
+}
+
 /// A vector of `len` elements that the caller writes in full before reading.
 fn uninit(len: usize) -> Vec<f32> {
     let mut v = Vec::with_capacity(len);
@@ -309,12 +322,8 @@ impl Backward<Flex, 2> for ProbabilitiesBackward {
         } else {
             dq.iter_mut().chain(dk.iter_mut()).for_each(|v| v.fill(0.0));
         }
-        if let (Some(node), Some(values)) = (node_q, dq) {
-            grads.register::<Flex>(node.id, flex_tensor(values, q.layout().shape().clone()));
-        }
-        if let (Some(node), Some(values)) = (node_k, dk) {
-            grads.register::<Flex>(node.id, flex_tensor(values, k.layout().shape().clone()));
-        }
+        register(grads, node_q.map(|n| n.id), dq, &q);
+        register(grads, node_k.map(|n| n.id), dk, &k);
     }
 }
 
@@ -411,12 +420,8 @@ impl Backward<Flex, 2> for ContextBackward {
         } else {
             dp.iter_mut().chain(dv.iter_mut()).for_each(|x| x.fill(0.0));
         }
-        if let (Some(node), Some(values)) = (node_p, dp) {
-            grads.register::<Flex>(node.id, flex_tensor(values, p.layout().shape().clone()));
-        }
-        if let (Some(node), Some(values)) = (node_v, dv) {
-            grads.register::<Flex>(node.id, flex_tensor(values, v.layout().shape().clone()));
-        }
+        register(grads, node_p.map(|n| n.id), dp, &p);
+        register(grads, node_v.map(|n| n.id), dv, &v);
     }
 }
 

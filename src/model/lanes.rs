@@ -53,8 +53,10 @@ fn lane_sum(x: &[f32]) -> f32 {
     combine(acc) + tail
 }
 
+/// `⟨x, y⟩` in [`LANES`] partial sums combined in a fixed order (so the loop vectorises and the
+/// value is the same every time).
 #[inline(always)]
-fn lane_dot(x: &[f32], y: &[f32]) -> f32 {
+pub fn lane_dot(x: &[f32], y: &[f32]) -> f32 {
     let mut acc = [0.0f32; LANES];
     let (mut cx, mut cy) = (x.chunks_exact(LANES), y.chunks_exact(LANES));
     for (a, b) in (&mut cx).zip(&mut cy) {

@@ -19,7 +19,7 @@
 //! [`composed_points`]) does, with the same values. The tests hold the kernel to the reference
 //! (forward to 1e-5, gradients against the reference's and against finite differences).
 
-use super::lanes::with_avx2;
+use super::lanes::{lane_dot, with_avx2};
 use super::layers::{flex_tensor, flex_values};
 use super::vector_neurons::vn_leaky_relu;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -439,25 +439,6 @@ fn point(p: &[f32], i: usize) -> [f32; 3] {
     [p[3 * i], p[3 * i + 1], p[3 * i + 2]]
 }
 
-/// `⟨a, b⟩` with eight partial sums (so the loop vectorises; a fixed order, so deterministic).
-#[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in ca.zip(cb) {
-        for l in 0..8 {
-            lanes[l] += x[l] * y[l];
-        }
-    }
-    lanes.iter().sum::<f32>() + tail
-}
-
 /// `out[v·2C + o] = x_i[v] w₀[o] + x_j[v] w₁[o] + (x_i × x_j)[v] w₂[o]`: one edge's `[3, 2C]`.
 #[inline(always)]
 fn point_edge(xi: [f32; 3], xj: [f32; 3], cr: [f32; 3], w: &[f32], out: &mut [f32]) {
@@ -538,7 +519,7 @@ fn points_backward(s: &PointsState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
                 let mut gcr = [0.0f32; 3];
                 for v in 0..3 {
                     let row = &ge[v * c2..(v + 1) * c2];
-                    gcr[v] = dot(w2, row);
+                    gcr[v] = lane_dot(w2, row);
                     let gw2 = &mut g_w[2 * c2..];
                     gw2.iter_mut().zip(row).for_each(|(a, x)| *a += cr[v] * x);
                 }
@@ -556,7 +537,7 @@ fn points_backward(s: &PointsState, grad: &[f32]) -> (Vec<f32>, Vec<f32>) {
             let nb = &as_neighbour[r * 3 * c2..(r + 1) * 3 * c2];
             for v in 0..3 {
                 let (ro, rn) = (&own[v * c2..(v + 1) * c2], &nb[v * c2..(v + 1) * c2]);
-                g_p[3 * r + v] += dot(w0, ro) + dot(w1, rn);
+                g_p[3 * r + v] += lane_dot(w0, ro) + lane_dot(w1, rn);
                 let (gw0, rest) = g_w.split_at_mut(c2);
                 gw0.iter_mut().zip(ro).for_each(|(a, y)| *a += x[v] * y);
                 rest[..c2]
