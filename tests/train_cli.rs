@@ -198,7 +198,10 @@ fn a_two_shard_run_resumes_bit_for_bit() {
         err.contains("shards must be between 1 and the batch size") && err.lines().count() == 1,
         "{err}"
     );
-    assert!(!bad.join("taxposed.bpk").exists());
+    assert!(
+        !bad.exists(),
+        "a rejected run leaves no --out directory behind"
+    );
 }
 
 /// A mixed-rack run (batches of 1 or 3 racks, anchors of different sizes) trains, records its
@@ -236,7 +239,10 @@ fn a_rack_mix_run_resumes_bit_for_bit_and_a_bad_count_is_one_line() {
             && err.lines().count() == 1,
         "{err}"
     );
-    assert!(!bad.join("taxposed.bpk").exists());
+    assert!(
+        !bad.exists(),
+        "a rejected run leaves no --out directory behind"
+    );
 }
 
 #[test]

@@ -427,6 +427,17 @@ fn snapshot(
 /// Runs (or resumes) a training run to its last step or its time limit.
 pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
     let session_start = Instant::now();
+    // Where `--out` does not exist yet there is no checkpoint to resume, so the run is a fresh one
+    // and its configuration is checked before anything is created: a rejected flag leaves no
+    // directory behind. (`setup` checks it again; a resumed run takes the checkpoint's.)
+    if !opts.out.exists() {
+        opts.model_config
+            .validate()
+            .map_err(ModelError::InvalidConfig)?;
+        opts.train
+            .validate()
+            .map_err(|e| TrainError::Setup(format!("training config: {e}")))?;
+    }
     std::fs::create_dir_all(&opts.out).map_err(|source| TrainError::Io {
         path: opts.out.clone(),
         source,
