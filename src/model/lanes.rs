@@ -1,14 +1,14 @@
-//! Row kernels of the attention softmax with lane-parallel reductions, compiled a second time
-//! for AVX2 and chosen at run time.
+//! Lane-parallel reductions, the attention softmax rows built on them, and [`with_avx2`]: a
+//! kernel compiled a second time for AVX2 and chosen at run time.
 //!
 //! A sum written `row.iter().sum()` is one chain of dependent additions (the compiler may not
 //! reorder float adds), and the crate is built for baseline x86-64 (SSE2), so a softmax row of
 //! 192 scores cost several times its arithmetic (session 25: 4 ms of the 5.5 ms of a 192 × 192
 //! attention's weights, next to 1.4 ms of gemm). Here sums, maxima and dot products run in
-//! [`LANES`] independent accumulators combined in a fixed order, and each kernel has an AVX2
+//! [`LANES`] independent accumulators combined in a fixed order, and the kernels have an AVX2
 //! copy (`#[target_feature]`, picked by `is_x86_feature_detected!`, so the binary still runs on
 //! CPUs without it). Both copies do the same IEEE operations in the same order (no FMA
-//! contraction), so the values do not depend on which one ran (tested).
+//! contraction), so the values do not depend on which one ran (tested, bit for bit).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -31,6 +31,22 @@ macro_rules! with_avx2 {
                 }
             }
             fn base($($arg: $ty),*) -> $ret $body
+            base($($arg),*)
+        }
+    };
+    ($(#[$attr:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$attr])*
+        $vis fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                fn wide($($arg: $ty),*) $body
+                if $crate::model::lanes::has_avx2() {
+                    // SAFETY: the CPU has AVX2 (checked just above).
+                    return unsafe { wide($($arg),*) };
+                }
+            }
+            fn base($($arg: $ty),*) $body
             base($($arg),*)
         }
     };
@@ -95,41 +111,6 @@ fn combine(a: [f32; LANES]) -> f32 {
     ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]))
 }
 
-#[inline(always)]
-fn softmax_body(block: &mut [f32], row: usize) {
-    for r in block.chunks_mut(row.max(1)) {
-        let max = lane_max(r);
-        for s in r.iter_mut() {
-            *s = super::fast_exp::exp_f32(*s - max);
-        }
-        let inv = 1.0 / lane_sum(r);
-        r.iter_mut().for_each(|s| *s *= inv);
-    }
-}
-
-#[inline(always)]
-fn softmax_backward_body(out: &mut [f32], p: &[f32], dp: &[f32], row: usize) {
-    let row = row.max(1);
-    for ((o, pr), gr) in out.chunks_mut(row).zip(p.chunks(row)).zip(dp.chunks(row)) {
-        let dot = lane_dot(pr, gr);
-        for ((oi, &pi), &gi) in o.iter_mut().zip(pr).zip(gr) {
-            *oi = pi * (gi - dot);
-        }
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn softmax_avx2(block: &mut [f32], row: usize) {
-    softmax_body(block, row)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn softmax_backward_avx2(out: &mut [f32], p: &[f32], dp: &[f32], row: usize) {
-    softmax_backward_body(out, p, dp, row)
-}
-
 /// Set by [`set_baseline_only`]: every kernel takes its baseline copy.
 static BASELINE_ONLY: AtomicBool = AtomicBool::new(false);
 
@@ -173,25 +154,32 @@ pub fn has_avx2() -> bool {
     }
 }
 
+with_avx2! {
 /// In place, each `row`-long row of `block` (row-major): `softmax(x)`.
 pub fn softmax_rows(block: &mut [f32], row: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked above).
-        return unsafe { softmax_avx2(block, row) };
+    for r in block.chunks_mut(row.max(1)) {
+        let max = lane_max(r);
+        for s in r.iter_mut() {
+            *s = super::fast_exp::exp_f32(*s - max);
+        }
+        let inv = 1.0 / lane_sum(r);
+        r.iter_mut().for_each(|s| *s *= inv);
     }
-    softmax_body(block, row)
+}
 }
 
+with_avx2! {
 /// The gradient of [`softmax_rows`] at its output `p`, for the output gradient `dp` (same
 /// `row`-long rows): `out = p ⊙ (dp − Σ_row dp ⊙ p)`.
 pub fn softmax_backward_rows(out: &mut [f32], p: &[f32], dp: &[f32], row: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked above).
-        return unsafe { softmax_backward_avx2(out, p, dp, row) };
+    let row = row.max(1);
+    for ((o, pr), gr) in out.chunks_mut(row).zip(p.chunks(row)).zip(dp.chunks(row)) {
+        let dot = lane_dot(pr, gr);
+        for ((oi, &pi), &gi) in o.iter_mut().zip(pr).zip(gr) {
+            *oi = pi * (gi - dot);
+        }
     }
-    softmax_backward_body(out, p, dp, row)
+}
 }
 
 #[cfg(test)]
@@ -248,18 +236,18 @@ mod tests {
 
     #[test]
     fn the_avx2_copies_give_the_same_bits_as_the_baseline() {
-        if !has_avx2() {
-            return;
-        }
         let (row, x) = (37, values(37 * 6, 1));
-        let (mut base, mut wide) = (x.clone(), x.clone());
-        softmax_body(&mut base, row);
-        softmax_rows(&mut wide, row);
-        assert_eq!(base, wide);
         let dp = values(x.len(), 2);
-        let (mut gb, mut gw) = (vec![0.0; x.len()], vec![0.0; x.len()]);
-        softmax_backward_body(&mut gb, &base, &dp, row);
-        softmax_backward_rows(&mut gw, &base, &dp, row);
-        assert_eq!(gb, gw);
+        let run = || {
+            let mut p = x.clone();
+            softmax_rows(&mut p, row);
+            let mut g = vec![0.0; x.len()];
+            softmax_backward_rows(&mut g, &p, &dp, row);
+            (p, g)
+        };
+        match both_copies(run) {
+            Some((wide, base)) => assert_eq!(wide, base),
+            None => eprintln!("no AVX2 on this CPU: one copy only, nothing to compare"),
+        }
     }
 }
