@@ -267,6 +267,9 @@ impl Backward<Flex, 2> for ProbabilitiesBackward {
     fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
         let grad = grads.consume::<Flex>(&ops.node);
         let [node_q, node_k] = ops.parents;
+        if node_q.is_none() && node_k.is_none() {
+            return;
+        }
         let (q, k, p) = ops.state;
         let ps = p.layout().shape();
         let (b, heads, lq, lk) = (ps[0], ps[1], ps[2], ps[3]);
@@ -371,6 +374,9 @@ impl Backward<Flex, 2> for ContextBackward {
     fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
         let grad = grads.consume::<Flex>(&ops.node);
         let [node_p, node_v] = ops.parents;
+        if node_p.is_none() && node_v.is_none() {
+            return;
+        }
         let (p, v) = ops.state;
         let ps = p.layout().shape();
         let (b, heads, lq, lk) = (ps[0], ps[1], ps[2], ps[3]);
