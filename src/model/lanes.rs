@@ -56,17 +56,56 @@ pub(crate) use with_avx2;
 /// Independent accumulators of a reduction.
 pub const LANES: usize = 8;
 
+/// `Σ x` in [`LANES`] partial sums combined in a fixed order.
 #[inline(always)]
-fn lane_sum(x: &[f32]) -> f32 {
+pub fn lane_sum(x: &[f32]) -> f32 {
+    lane_sum_of(x, |v| v)
+}
+
+/// `Σ f(x_i)` in [`LANES`] partial sums combined in a fixed order (`f` is applied element-wise,
+/// so the loop vectorises).
+#[inline(always)]
+pub fn lane_sum_of(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     let mut acc = [0.0f32; LANES];
     let mut chunks = x.chunks_exact(LANES);
     for c in &mut chunks {
         for (a, &v) in acc.iter_mut().zip(c) {
-            *a += v;
+            *a += f(v);
         }
     }
-    let tail: f32 = chunks.remainder().iter().sum();
+    let tail: f32 = chunks.remainder().iter().map(|&v| f(v)).sum();
     combine(acc) + tail
+}
+
+/// `(Σ x_i y_i, Σ x_i y_i (z_i − shift))` in [`LANES`] partial sums each, combined in a fixed
+/// order (LayerNorm's backward: `Σ dy` and `Σ dy (x − μ)`).
+#[inline(always)]
+pub fn lane_dot_shifted(x: &[f32], y: &[f32], z: &[f32], shift: f32) -> (f32, f32) {
+    let (mut a1, mut a2) = ([0.0f32; LANES], [0.0f32; LANES]);
+    let (mut cx, mut cy, mut cz) = (
+        x.chunks_exact(LANES),
+        y.chunks_exact(LANES),
+        z.chunks_exact(LANES),
+    );
+    for ((u, v), w) in (&mut cx).zip(&mut cy).zip(&mut cz) {
+        for l in 0..LANES {
+            let uv = u[l] * v[l];
+            a1[l] += uv;
+            a2[l] += uv * (w[l] - shift);
+        }
+    }
+    let (mut t1, mut t2) = (0.0f32, 0.0f32);
+    for ((u, v), w) in cx
+        .remainder()
+        .iter()
+        .zip(cy.remainder())
+        .zip(cz.remainder())
+    {
+        let uv = u * v;
+        t1 += uv;
+        t2 += uv * (w - shift);
+    }
+    (combine(a1) + t1, combine(a2) + t2)
 }
 
 /// `⟨x, y⟩` in [`LANES`] partial sums combined in a fixed order (so the loop vectorises and the

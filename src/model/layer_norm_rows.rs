@@ -10,7 +10,7 @@
 //! count). On Flex (with or without autodiff) the kernel runs; elsewhere the composed ops do.
 //! Tested against them in value and gradient.
 
-use super::lanes::with_avx2;
+use super::lanes::{lane_dot_shifted, lane_sum, lane_sum_of, with_avx2};
 use super::layers::{flex_tensor, flex_values};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
@@ -86,11 +86,11 @@ type RowStats = Vec<(f32, f32)>;
 type Partial = (Vec<f32>, Vec<f32>);
 
 /// One row's mean and unbiased standard deviation.
-#[inline]
+#[inline(always)]
 fn mean_std(r: &[f32]) -> (f32, f32) {
     let c = r.len() as f32;
-    let mean = r.iter().sum::<f32>() / c;
-    let ss: f32 = r.iter().map(|v| (v - mean) * (v - mean)).sum();
+    let mean = lane_sum(r) / c;
+    let ss = lane_sum_of(r, |v| (v - mean) * (v - mean));
     (mean, (ss / (c - 1.0)).sqrt())
 }
 
@@ -187,12 +187,8 @@ fn input_gradient(xs: &[f32], gs: &[f32], gam: &[f32], stats: &RowStats) -> Vec<
         .with_min_len(ROWS_PER_TASK)
         .for_each(|((d, (r, gr)), &(mean, s))| {
             let sigma = s - STD_EPS;
-            let (mut dy_sum, mut dy_dev) = (0.0f32, 0.0f32);
-            for j in 0..c {
-                let dy = gr[j] * gam[j];
-                dy_sum += dy;
-                dy_dev += dy * (r[j] - mean);
-            }
+            // Σ dy and Σ dy (x − μ), with dy = grad ⊙ γ.
+            let (dy_sum, dy_dev) = lane_dot_shifted(gr, gam, r, mean);
             let dy_mean = dy_sum / cf;
             // A constant row has σ = 0: its spread term is taken as zero.
             let spread = if sigma > 0.0 {
