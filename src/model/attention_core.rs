@@ -21,17 +21,16 @@
 //! finite differences.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::autodiff::NodeId;
 use burn::backend::flex::FlexTensor;
-use burn::backend::{Autodiff, Flex};
+use burn::backend::Flex;
 use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::lanes::{softmax_backward_rows, softmax_rows};
-use super::layers::{flex_tensor, flex_values};
+use super::layers::{flex_op2, flex_tensor, flex_values};
 
 /// Attention weights of `q` `[B, L_q, W]` over `k` `[B, L_k, W]` with `heads` heads (W a
 /// multiple of `heads`): `[B, heads, L_q, L_k]`, each row softmax(q_h · k_h / √d) (rows sum to
@@ -41,33 +40,10 @@ pub fn probabilities(q: &Tensor<3>, k: &Tensor<3>, heads: usize) -> Option<Tenso
     if heads == 0 || w % heads != 0 || b != bk || w != wk {
         return None;
     }
-    if let (Ok(qa), Ok(ka)) = (
-        q.clone().try_into_primitive::<Autodiff<Flex>>(),
-        k.clone().try_into_primitive::<Autodiff<Flex>>(),
-    ) {
-        let p = probabilities_forward(qa.primitive(), ka.primitive(), heads);
-        let result = match ProbabilitiesBackward
-            .prepare::<NoCheckpointing>([qa.node(), ka.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish(
-                (qa.primitive().clone(), ka.primitive().clone(), p.clone()),
-                p,
-            ),
-            OpsKind::UnTracked(prep) => prep.finish(p),
-        };
-        return Some(Tensor::from_primitive::<Autodiff<Flex>>(result));
-    }
-    if let (Ok(qf), Ok(kf)) = (
-        q.clone().try_into_primitive::<Flex>(),
-        k.clone().try_into_primitive::<Flex>(),
-    ) {
-        return Some(Tensor::from_primitive::<Flex>(probabilities_forward(
-            &qf, &kf, heads,
-        )));
-    }
-    None
+    flex_op2(q, k, ProbabilitiesBackward, |q, k| {
+        let p = probabilities_forward(&q, &k, heads);
+        (p.clone(), (q, k, p))
+    })
 }
 
 /// The heads' contexts `C_h = P_h V_h` of `p` `[B, heads, L_q, L_k]` (from [`probabilities`])
@@ -78,30 +54,9 @@ pub fn context(p: &Tensor<4>, v: &Tensor<3>) -> Option<Tensor<3>> {
     if heads == 0 || w % heads != 0 || b != bv || lk != lv {
         return None;
     }
-    if let (Ok(pa), Ok(va)) = (
-        p.clone().try_into_primitive::<Autodiff<Flex>>(),
-        v.clone().try_into_primitive::<Autodiff<Flex>>(),
-    ) {
-        let c = context_forward(pa.primitive(), va.primitive());
-        let result = match ContextBackward
-            .prepare::<NoCheckpointing>([pa.node(), va.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                prep.finish((pa.primitive().clone(), va.primitive().clone()), c)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(c),
-        };
-        return Some(Tensor::from_primitive::<Autodiff<Flex>>(result));
-    }
-    if let (Ok(pf), Ok(vf)) = (
-        p.clone().try_into_primitive::<Flex>(),
-        v.clone().try_into_primitive::<Flex>(),
-    ) {
-        return Some(Tensor::from_primitive::<Flex>(context_forward(&pf, &vf)));
-    }
-    None
+    flex_op2(p, v, ContextBackward, |p, v| {
+        (context_forward(&p, &v), (p, v))
+    })
 }
 
 /// A `[B, L, W]` operand as gemm reads one head of it: storage, start, and strides.

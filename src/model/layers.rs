@@ -3,7 +3,10 @@
 
 use super::layer_norm_rows::layer_norm_rows;
 use super::matmul::linear;
+use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
+use burn::backend::autodiff::ops::{Backward, OpsKind};
 use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
 use burn::module::Param;
 use burn::nn::{BatchNorm, BatchNormConfig, Initializer, Linear, LinearConfig};
 use burn::prelude::*;
@@ -33,6 +36,44 @@ pub fn to_host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 /// The tensor's values on the host as f32 without consuming it.
 pub fn to_host_ref<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
     t.to_data().iter::<f32>().collect()
+}
+
+/// Runs a fused op of two inputs with a hand-written backward on Flex: `run` takes the inputs'
+/// primitives and gives the output and the state `backward` needs. Under autodiff (without
+/// checkpointing) the output is recorded with `backward` (the state is kept only where a
+/// gradient is wanted); on plain Flex only the output is kept. `None` on every other backend,
+/// where the caller composes burn's ops.
+pub(crate) fn flex_op2<const DA: usize, const DB: usize, const DO: usize, Bw>(
+    a: &Tensor<DA>,
+    b: &Tensor<DB>,
+    backward: Bw,
+    run: impl FnOnce(FlexTensor, FlexTensor) -> (FlexTensor, Bw::State),
+) -> Option<Tensor<DO>>
+where
+    Bw: Backward<Flex, 2>,
+{
+    if let (Ok(pa), Ok(pb)) = (
+        a.clone().try_into_primitive::<Autodiff<Flex>>(),
+        b.clone().try_into_primitive::<Autodiff<Flex>>(),
+    ) {
+        let (out, state) = run(pa.primitive().clone(), pb.primitive().clone());
+        let result = match backward
+            .prepare::<NoCheckpointing>([pa.node(), pb.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish(state, out),
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        };
+        return Some(Tensor::from_primitive::<Autodiff<Flex>>(result));
+    }
+    if let (Ok(pa), Ok(pb)) = (
+        a.clone().try_into_primitive::<Flex>(),
+        b.clone().try_into_primitive::<Flex>(),
+    ) {
+        return Some(Tensor::from_primitive::<Flex>(run(pa, pb).0));
+    }
+    None
 }
 
 /// A contiguous f32 Flex tensor of `shape` from `values` (row-major), as the fused kernels

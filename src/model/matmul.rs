@@ -14,14 +14,15 @@
 //! `nn::Linear` forward through it. Tested against burn's products in value and gradient.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
-use burn::backend::{Autodiff, Flex};
+use burn::backend::Flex;
 use burn::nn::Linear;
 use burn::prelude::*;
 use rayon::prelude::*;
+
+use super::layers::flex_op2;
 
 /// Multiply-adds of one product past which gemm splits it over the threads (burn-flex's
 /// `PARALLEL_THRESHOLD`, so the split, and the values, are burn's).
@@ -64,30 +65,7 @@ fn fused<const D: usize>(lhs: &Tensor<D>, rhs: &Tensor<D>) -> Option<Tensor<D>> 
     if !supported(&lhs.dims(), &rhs.dims()) {
         return None;
     }
-    if let (Ok(a), Ok(b)) = (
-        lhs.clone().try_into_primitive::<Autodiff<Flex>>(),
-        rhs.clone().try_into_primitive::<Autodiff<Flex>>(),
-    ) {
-        let out = product(a.primitive(), b.primitive());
-        let result = match MatmulBackward
-            .prepare::<NoCheckpointing>([a.node(), b.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                prep.finish((a.primitive().clone(), b.primitive().clone()), out)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        };
-        return Some(Tensor::from_primitive::<Autodiff<Flex>>(result));
-    }
-    if let (Ok(a), Ok(b)) = (
-        lhs.clone().try_into_primitive::<Flex>(),
-        rhs.clone().try_into_primitive::<Flex>(),
-    ) {
-        return Some(Tensor::from_primitive::<Flex>(product(&a, &b)));
-    }
-    None
+    flex_op2(lhs, rhs, MatmulBackward, |a, b| (product(&a, &b), (a, b)))
 }
 
 /// One operand as gemm reads it: its storage, start, and the strides of its batch dimensions,

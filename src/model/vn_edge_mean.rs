@@ -20,14 +20,13 @@
 //! (forward to 1e-5, gradients against the reference's and against finite differences).
 
 use super::lanes::{lane_dot, with_avx2};
-use super::layers::{flex_tensor, flex_values};
+use super::layers::{flex_op2, flex_tensor, flex_values};
 use super::vector_neurons::vn_leaky_relu;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
-use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::flex::FlexTensor;
-use burn::backend::{Autodiff, Flex};
+use burn::backend::Flex;
 use burn::prelude::*;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -84,57 +83,15 @@ pub fn edge_mean_split(own: Tensor<4>, neighbour: Tensor<4>, graph: &EdgeGraph) 
 /// without checkpointing); `None` elsewhere.
 fn fused_split(own: &Tensor<4>, neighbour: &Tensor<4>, graph: &EdgeGraph) -> Option<Tensor<4>> {
     let [b, n, _, c2] = own.dims();
-    let state = |own, neighbour| SplitState {
-        own,
-        neighbour,
-        graph: host_graph(graph),
-    };
-    fused_two(
-        own,
-        neighbour,
-        [b, n, 3, c2 / 2],
-        SplitBackward,
-        state,
-        split_forward,
-    )
-}
-
-/// Runs a fused op of two inputs on Flex, its output `[B, N, 3, C]`: under autodiff the forward
-/// is recorded with `backward` and the state `state(a, b)` builds from the inputs' primitives;
-/// without autodiff the forward alone runs. `None` on every other backend.
-fn fused_two<const DA: usize, const DB: usize, Bw: Backward<Flex, 2>>(
-    a: &Tensor<DA>,
-    b: &Tensor<DB>,
-    dims: [usize; 4],
-    backward: Bw,
-    state: impl Fn(FlexTensor, FlexTensor) -> Bw::State,
-    forward: impl Fn(&Bw::State) -> Vec<f32>,
-) -> Option<Tensor<4>> {
-    let shape = Shape::new(dims);
-    if let (Ok(pa), Ok(pb)) = (
-        a.clone().try_into_primitive::<Autodiff<Flex>>(),
-        b.clone().try_into_primitive::<Autodiff<Flex>>(),
-    ) {
-        let st = state(pa.primitive().clone(), pb.primitive().clone());
-        let out = flex_tensor(forward(&st), shape);
-        let result = match backward
-            .prepare::<NoCheckpointing>([pa.node(), pb.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish(st, out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
+    flex_op2(own, neighbour, SplitBackward, |own, neighbour| {
+        let state = SplitState {
+            own,
+            neighbour,
+            graph: host_graph(graph),
         };
-        return Some(Tensor::from_primitive::<Autodiff<Flex>>(result));
-    }
-    if let (Ok(pa), Ok(pb)) = (
-        a.clone().try_into_primitive::<Flex>(),
-        b.clone().try_into_primitive::<Flex>(),
-    ) {
-        let out = flex_tensor(forward(&state(pa, pb)), shape);
-        return Some(Tensor::from_primitive::<Flex>(out));
-    }
-    None
+        let out = flex_tensor(split_forward(&state), Shape::new([b, n, 3, c2 / 2]));
+        (out, state)
+    })
 }
 
 /// `points` `[B, N, 3]` and `mix` `[3, 2C]` → `[B, N, 3, C]`: for each point i, the mean over its
@@ -148,19 +105,15 @@ pub fn edge_mean_points(points: Tensor<3>, mix: Tensor<2>, graph: &EdgeGraph) ->
 fn fused_points(points: &Tensor<3>, mix: &Tensor<2>, graph: &EdgeGraph) -> Option<Tensor<4>> {
     let [b, n, _] = points.dims();
     let c2 = mix.dims()[1];
-    let state = |points, mix| PointsState {
-        points,
-        mix,
-        graph: host_graph(graph),
-    };
-    fused_two(
-        points,
-        mix,
-        [b, n, 3, c2 / 2],
-        PointsBackward,
-        state,
-        points_forward,
-    )
+    flex_op2(points, mix, PointsBackward, |points, mix| {
+        let state = PointsState {
+            points,
+            mix,
+            graph: host_graph(graph),
+        };
+        let out = flex_tensor(points_forward(&state), Shape::new([b, n, 3, c2 / 2]));
+        (out, state)
+    })
 }
 
 /// The composed reference of [`edge_mean_split`], from burn's tensor ops (any backend).
