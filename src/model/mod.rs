@@ -24,7 +24,6 @@ pub mod network;
 pub mod prior;
 pub mod procrustes;
 pub mod sharded;
-pub mod softmax_rows;
 pub mod systematic;
 #[cfg(test)]
 pub mod test_tensors;

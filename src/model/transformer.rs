@@ -6,10 +6,9 @@
 use super::attention_core;
 use super::layers::RefLayerNorm;
 use super::matmul::{linear, matmul};
-use super::softmax_rows::softmax_last;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::relu;
+use burn::tensor::activation::{relu, softmax};
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
 
@@ -73,7 +72,7 @@ impl Attention {
         let (ctx, avg) = if weights {
             let dh = (w / self.heads) as f64;
             let scores = matmul(q, k.swap_dims(2, 3)).div_scalar(dh.sqrt());
-            let att = softmax_last(scores);
+            let att = softmax(scores, 3);
             let ctx = matmul(att.clone(), v);
             let lk = att.dims()[3];
             (ctx, Some(att.mean_dim(1).reshape([b, lq, lk])))
@@ -180,9 +179,9 @@ mod tests {
     use crate::model::test_tensors::{max_abs_diff, normal};
 
     #[test]
-    fn the_fused_softmax_path_matches_burns_attention_kernel() {
-        // The inference path on Flex (scores, the fused softmax, values) against burn's own
-        // attention op on the same projections, at the decoder's sizes.
+    fn the_fused_attention_core_matches_burns_attention_kernel() {
+        // The inference path on Flex (the kernels of `attention_core`) against burn's own
+        // attention op on the same projections.
         let device = Device::flex();
         let att = Attention::new(32, 4, &device);
         let query = normal([3, 20, 32], 0.0, 1.0, 1, &device);
