@@ -320,8 +320,7 @@ fn setup(
             manifest.step
         ))),
         (_, None) => {
-            opts.model_config.validate().map_err(ModelError::InvalidConfig)?;
-            opts.train.validate().map_err(|e| TrainError::Setup(format!("training config: {e}")))?;
+            check_fresh_configs(opts)?;
             let model = match &opts.train.init_weights {
                 Some(init) => init_from_weights(&opts.model_config, init, device)?,
                 None => init_network(&opts.model_config, opts.seed, device),
@@ -424,6 +423,16 @@ fn snapshot(
     }))
 }
 
+/// The model and training configurations of a fresh run (a resumed one takes its checkpoint's).
+fn check_fresh_configs(opts: &RunOptions) -> Result<(), TrainError> {
+    opts.model_config
+        .validate()
+        .map_err(ModelError::InvalidConfig)?;
+    opts.train
+        .validate()
+        .map_err(|e| TrainError::Setup(format!("training config: {e}")))
+}
+
 /// Runs (or resumes) a training run to its last step or its time limit.
 pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
     let session_start = Instant::now();
@@ -431,12 +440,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary, TrainError> {
     // and its configuration is checked before anything is created: a rejected flag leaves no
     // directory behind. (`setup` checks it again; a resumed run takes the checkpoint's.)
     if !opts.out.exists() {
-        opts.model_config
-            .validate()
-            .map_err(ModelError::InvalidConfig)?;
-        opts.train
-            .validate()
-            .map_err(|e| TrainError::Setup(format!("training config: {e}")))?;
+        check_fresh_configs(opts)?;
     }
     std::fs::create_dir_all(&opts.out).map_err(|source| TrainError::Io {
         path: opts.out.clone(),
