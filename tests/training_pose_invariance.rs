@@ -97,12 +97,16 @@ fn loss_and_gradients(
     (terms.values.total, collect.out)
 }
 
+/// The largest gradient entry of all, in absolute value.
+fn largest(grads: &[Vec<f32>]) -> f32 {
+    grads.iter().flatten().fold(0.0f32, |m, g| m.max(g.abs()))
+}
+
 /// Each parameter tensor's largest gradient difference relative to that tensor's largest
-/// gradient; `None` for the tensors whose gradient is negligible (below 1e-3 of the largest of
-/// all).
-fn relative_gaps(a: &[Vec<f32>], b: &[Vec<f32>]) -> Vec<Option<f32>> {
+/// gradient; `None` for the tensors whose gradient is negligible (below 1e-3 of `overall`,
+/// the largest entry of `a`).
+fn relative_gaps(a: &[Vec<f32>], b: &[Vec<f32>], overall: f32) -> Vec<Option<f32>> {
     assert_eq!(a.len(), b.len());
-    let overall = a.iter().flatten().fold(0.0f32, |m, g| m.max(g.abs()));
     a.iter()
         .zip(b)
         .map(|(ga, gb)| {
@@ -155,13 +159,12 @@ fn pose_gaps(model: &TaxPoseD, config: &ModelConfig, base: &[TrainingExample]) -
         Isometry3::rotation(nalgebra::Vector3::new(1e-6, 0.0, 0.0)),
         Isometry3::rotation(nalgebra::Vector3::new(0.0, 0.0, 1e-6)),
     ];
+    let overall = largest(&grads);
     let mut switches = vec![false; grads.len()];
-    let mut considered = 0;
     for nudge in &nudges {
         let nudged: Vec<TrainingExample> = base.iter().map(|e| moved(e, nudge, nudge)).collect();
         let (_, grads_nudged) = loss_and_gradients(model, config, &nudged);
-        let nudge_gaps = relative_gaps(&grads, &grads_nudged);
-        considered = nudge_gaps.iter().flatten().count();
+        let nudge_gaps = relative_gaps(&grads, &grads_nudged, overall);
         for (s, g) in switches.iter_mut().zip(&nudge_gaps) {
             *s |= g.is_some_and(|g| g >= GRADIENT_BOUND);
         }
@@ -173,12 +176,11 @@ fn pose_gaps(model: &TaxPoseD, config: &ModelConfig, base: &[TrainingExample]) -
         median: 0.0,
         over_bound: 0,
         switching: switches.iter().filter(|&&s| s).count(),
-        considered,
+        considered: 0,
     };
     // Which tensors are negligible depends on `grads` alone, so every call of `relative_gaps`
     // gives `Some` at the same places.
     let mut per_tensor: Vec<Option<f32>> = vec![None; grads.len()];
-    let overall = grads.iter().flatten().fold(0.0f32, |m, g| m.max(g.abs()));
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for _ in 0..2 {
         let posed: Vec<TrainingExample> = base
@@ -187,7 +189,7 @@ fn pose_gaps(model: &TaxPoseD, config: &ModelConfig, base: &[TrainingExample]) -
             .collect();
         let (loss_posed, grads_posed) = loss_and_gradients(model, config, &posed);
         gaps.loss = gaps.loss.max((loss - loss_posed).abs() / loss);
-        let posed_gaps = relative_gaps(&grads, &grads_posed);
+        let posed_gaps = relative_gaps(&grads, &grads_posed, overall);
         for (m, g) in per_tensor.iter_mut().zip(&posed_gaps) {
             *m = g.map(|g| m.map_or(g, |m| m.max(g)));
         }
@@ -207,6 +209,7 @@ fn pose_gaps(model: &TaxPoseD, config: &ModelConfig, base: &[TrainingExample]) -
     }
     let mut sorted: Vec<f32> = per_tensor.into_iter().flatten().collect();
     sorted.sort_by(f32::total_cmp);
+    gaps.considered = sorted.len();
     gaps.median = sorted[sorted.len() / 2];
     gaps.over_bound = sorted.iter().filter(|&&g| g >= GRADIENT_BOUND).count();
     eprintln!(
