@@ -252,6 +252,8 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
 }
 
 fn main() {
+    // As `taxposed train` runs (`src/malloc_tuning.rs`), so the steps timed here are its steps.
+    taxposed::malloc_tuning::keep_freed_memory();
     let args: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| !a.starts_with("--"))

@@ -8,6 +8,7 @@ pub mod error_line;
 pub mod eval;
 pub mod geometry;
 pub mod infer;
+pub mod malloc_tuning;
 pub mod model;
 pub mod packed_files;
 pub mod panic_guard;

@@ -48,7 +48,14 @@ fn run() -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Info(args) => info::run(args),
         Command::Gen(args) => gen::run(args),
-        Command::Train(args) => train::run_train(args),
-        Command::Eval(args) => eval::run_eval(args),
+        Command::Train(args) => {
+            // Freed tensor buffers stay in the heap for the next step (speed only).
+            taxposed::malloc_tuning::keep_freed_memory();
+            train::run_train(args)
+        }
+        Command::Eval(args) => {
+            taxposed::malloc_tuning::keep_freed_memory();
+            eval::run_eval(args)
+        }
     }
 }
