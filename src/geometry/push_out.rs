@@ -18,6 +18,7 @@
 
 use super::distinct::on_distinct_poses;
 use crate::model::config::PushOutConfig;
+use crate::model::lanes::with_avx2;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -71,10 +72,13 @@ type Cell = (i64, i64, i64);
 /// how the grid is laid out.
 pub struct AnchorGrid {
     cell_m: f64,
-    /// Cell → the range of `points` it holds.
+    /// Cell → the range of points (indices into `xs`, `ys`, `zs`) it holds.
     cells: CellMap,
-    /// The anchor points grouped by cell, `[N_B]`, world frame, metres.
-    points: Vec<Point3<f64>>,
+    /// The anchor points grouped by cell, `[N_B]`, world frame, metres, by axis (point i is
+    /// `(xs[i], ys[i], zs[i])`), for [`distances`].
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    zs: Vec<f64>,
     /// The occupied cells of a grid [`COARSE`] times coarser: a point with no occupied coarse
     /// cell around it is far from every anchor point, and the push can skip it for a while.
     coarse: CellMap,
@@ -234,7 +238,9 @@ impl AnchorGrid {
         Self {
             cell_m,
             cells: CellMap::new(&cells, max_dense),
-            points,
+            xs: points.iter().map(|p| p.x).collect(),
+            ys: points.iter().map(|p| p.y).collect(),
+            zs: points.iter().map(|p| p.z).collect(),
             coarse: CellMap::new(&coarse, max_dense),
         }
     }
@@ -274,21 +280,79 @@ impl AnchorGrid {
         nearest
     }
 
-    /// Appends to `out` the index (into `points`) of every anchor point closer than `radius_m`
-    /// to `p`, ascending: the order a 27-cell scan of the points within the clearance visits
-    /// them in (cells lexicographically, then input order).
-    fn gather(&self, p: &Point3<f64>, radius_m: f64, out: &mut Vec<u32>) {
+    /// Appends to `out` every anchor point closer than `radius_m` to `p`, in ascending index
+    /// (into `xs`, `ys`, `zs`): the order a 27-cell scan of the points within the clearance visits them
+    /// in (cells lexicographically, then input order). `scratch` holds a run's distances.
+    fn gather(&self, p: &Point3<f64>, radius_m: f64, out: &mut Near, scratch: &mut Vec<f64>) {
         let reach = (radius_m / self.cell_m).ceil().max(1.0) as i64;
-        self.for_each_in_block(p, reach, |i, q| {
-            if (p - q).norm() < radius_m {
-                out.push(i);
+        self.for_each_run_in_block(p, reach, |start, end| {
+            let run = start as usize..end as usize;
+            scratch.resize(run.len(), 0.0);
+            let (xs, ys, zs) = (&self.xs[run.clone()], &self.ys[run.clone()], &self.zs[run]);
+            distances([p.x, p.y, p.z], xs, ys, zs, scratch);
+            for (i, &d) in scratch.iter().enumerate() {
+                if d < radius_m {
+                    out.xs.push(xs[i]);
+                    out.ys.push(ys[i]);
+                    out.zs.push(zs[i]);
+                }
             }
         });
     }
 
-    /// Calls `f(i, q)` for every anchor point q (index i into `points`) in the cells within
+    /// Calls `f(start, end)` for the points `start..end` (indices into `xs`, `ys`, `zs`) of the cells
+    /// within `reach` cells of p's cell per axis, in the order [`AnchorGrid::for_each_in_block`]
+    /// visits them: one call per column of cells along z in a dense map (the cells of a column
+    /// are adjacent in the map, and their points adjacent in `xs`, `ys`, `zs`, since both follow the
+    /// cells' lexicographic order), one per occupied cell in a hashed one.
+    fn for_each_run_in_block(&self, p: &Point3<f64>, reach: i64, mut f: impl FnMut(u32, u32)) {
+        let (x, y, z) = Self::key(self.cell_m, p);
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                let (cx, cy) = (x.saturating_add(dx), y.saturating_add(dy));
+                match &self.cells {
+                    CellMap::Dense {
+                        origin,
+                        dims,
+                        ranges,
+                    } => {
+                        // The column's cells z − reach ..= z + reach, clamped to the box (in
+                        // i128: keys may be saturated).
+                        let Some(column) = dense_index(*origin, *dims, (cx, cy, origin.2)) else {
+                            continue;
+                        };
+                        let lo = (i128::from(z) - i128::from(reach) - i128::from(origin.2)).max(0);
+                        let hi = (i128::from(z) + i128::from(reach) - i128::from(origin.2))
+                            .min(dims[2] as i128 - 1);
+                        if lo > hi {
+                            continue;
+                        }
+                        let cells = &ranges[column + lo as usize..=column + hi as usize];
+                        let (mut start, mut end) = (u32::MAX, 0);
+                        for &(s, e) in cells.iter().filter(|r| r.0 != r.1) {
+                            start = start.min(s);
+                            end = end.max(e);
+                        }
+                        if start < end {
+                            f(start, end);
+                        }
+                    }
+                    CellMap::Sparse(_) => {
+                        for dz in -reach..=reach {
+                            if let Some((s, e)) = self.cells.get((cx, cy, z.saturating_add(dz))) {
+                                f(s, e);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Calls `f(i, q)` for every anchor point q (index i into `xs`, `ys`, `zs`) in the cells within
     /// `reach` cells of p's cell per axis: cells lexicographically, then input order, which is
-    /// ascending i.
+    /// ascending i. The plain per-cell scan: the tests' reference for the runs above.
+    #[cfg(test)]
     fn for_each_in_block(&self, p: &Point3<f64>, reach: i64, mut f: impl FnMut(u32, &Point3<f64>)) {
         let (x, y, z) = Self::key(self.cell_m, p);
         for dx in -reach..=reach {
@@ -302,8 +366,9 @@ impl AnchorGrid {
                     let Some((start, end)) = self.cells.get(k) else {
                         continue;
                     };
-                    for (i, q) in (start..end).zip(&self.points[start as usize..end as usize]) {
-                        f(i, q);
+                    for i in start..end {
+                        let j = i as usize;
+                        f(i, &Point3::new(self.xs[j], self.ys[j], self.zs[j]));
                     }
                 }
             }
@@ -316,11 +381,57 @@ impl AnchorGrid {
 const NEAR_REACH: f64 = 0.5;
 
 /// A placed point's neighbour list: the anchor points within `c · (1 + NEAR_REACH)` of it at
-/// the offset `at`, as indices into the grid's points, ascending.
+/// the offset `at`, in ascending index into the grid's points, their coordinates stored by axis
+/// (world frame, metres) so that [`distances`] reads them four at a time.
 #[derive(Clone, Default)]
 struct Near {
     at: Option<Vector3<f64>>,
-    list: Vec<u32>,
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    zs: Vec<f64>,
+}
+
+impl Near {
+    fn clear(&mut self) {
+        self.xs.clear();
+        self.ys.clear();
+        self.zs.clear();
+    }
+}
+
+with_avx2! {
+    /// `ds[i] = |p − q_i|` for the points `q_i = (xs[i], ys[i], zs[i])` (metres), and the least
+    /// of them (`+∞` for none). Computed as nalgebra's `(p − q).norm()` is,
+    /// `√((dx² + dy²) + dz²)`, so the bits are the same; four points at a time (the AVX2 copy
+    /// runs them in one vector; the minimum does not depend on the order).
+    fn distances(p: [f64; 3], xs: &[f64], ys: &[f64], zs: &[f64], ds: &mut [f64]) -> f64 {
+        const WIDTH: usize = 4;
+        let distance = |x: f64, y: f64, z: f64| {
+            let (dx, dy, dz) = (p[0] - x, p[1] - y, p[2] - z);
+            (dx * dx + dy * dy + dz * dz).sqrt()
+        };
+        let full = ds.len() / WIDTH * WIDTH;
+        let (ds_full, ds_tail) = ds.split_at_mut(full);
+        let mut least = [f64::INFINITY; WIDTH];
+        for (((d, x), y), z) in ds_full
+            .chunks_exact_mut(WIDTH)
+            .zip(xs.chunks_exact(WIDTH))
+            .zip(ys.chunks_exact(WIDTH))
+            .zip(zs.chunks_exact(WIDTH))
+        {
+            for l in 0..WIDTH {
+                let v = distance(x[l], y[l], z[l]);
+                d[l] = v;
+                least[l] = if v < least[l] { v } else { least[l] };
+            }
+        }
+        let mut nearest = least.into_iter().fold(f64::INFINITY, f64::min);
+        for (i, d) in ds_tail.iter_mut().enumerate() {
+            *d = distance(xs[full + i], ys[full + i], zs[full + i]);
+            nearest = nearest.min(*d);
+        }
+        nearest
+    }
 }
 
 /// Per placed point: a lower bound on its distance to the anchor cloud, valid at the offset it
@@ -343,12 +454,14 @@ const BOUND_SLACK_M: f64 = 1e-9;
 /// per placed point) hold each remaining point's neighbour list, gathered again once the cloud
 /// has moved `c · NEAR_REACH` from where it was gathered. The sums visit the remaining pairs in
 /// the same order as a full 27-cell scan of each point, with the same arithmetic, so the
-/// result is bit-identical to one.
+/// result is bit-identical to one. `scratch` holds one list's distances at a time (reused, so
+/// a pass allocates nothing).
 fn contacts(
     grid: &AnchorGrid,
     placed: &[Point3<f64>],
     bounds: &mut [Bound],
     nears: &mut [Near],
+    scratch: &mut Vec<f64>,
     offset: &Vector3<f64>,
     c: f64,
 ) -> (f64, Vector3<f64>, f64) {
@@ -362,38 +475,40 @@ fn contacts(
         }
         let p = p + offset;
         bound.at = *offset;
-        if !grid.coarse_near(&p) {
-            bound.free_m = block_cover(grid.cell_m * COARSE, &p);
-            near.at = None;
-            continue;
-        }
         // Moved since the list was gathered; a list more than the reach behind is gathered
-        // again (the slack keeps the triangle inequality safe in floating point).
+        // again (the slack keeps the triangle inequality safe in floating point), unless no
+        // anchor point is near at all. A list still valid is complete without that check.
         let moved_m = near.at.map(|at| (offset - at).norm());
         let moved_m = match moved_m.filter(|&m| m <= reach_m - BOUND_SLACK_M) {
             Some(m) => m,
+            None if !grid.coarse_near(&p) => {
+                bound.free_m = block_cover(grid.cell_m * COARSE, &p);
+                near.at = None;
+                continue;
+            }
             None => {
-                near.list.clear();
-                grid.gather(&p, c + reach_m, &mut near.list);
+                near.clear();
+                grid.gather(&p, c + reach_m, near, scratch);
                 near.at = Some(*offset);
                 0.0
             }
         };
         // Every point left out of the list is at least this far now.
-        let mut nearest = c + reach_m - moved_m - BOUND_SLACK_M;
-        for &i in &near.list {
-            let q = &grid.points[i as usize];
-            let d = (p - q).norm();
-            nearest = nearest.min(d);
+        let left_out_m = c + reach_m - moved_m - BOUND_SLACK_M;
+        scratch.resize(near.xs.len(), 0.0);
+        let nearest = distances([p.x, p.y, p.z], &near.xs, &near.ys, &near.zs, scratch);
+        // The pairs within c, in list order (the sums' order).
+        for (i, &d) in scratch.iter().enumerate() {
             if d < c {
                 min_d = min_d.min(d);
                 if d > 1e-12 {
+                    let q = Point3::new(near.xs[i], near.ys[i], near.zs[i]);
                     dir += (p - q) * ((c - d) / d);
                     total_w += c - d;
                 }
             }
         }
-        bound.free_m = nearest.max(0.0);
+        bound.free_m = left_out_m.min(nearest).max(0.0);
     }
     if total_w > 0.0 {
         dir /= total_w;
@@ -488,7 +603,16 @@ pub fn push_out_in(
         placed.len()
     ];
     let mut nears = vec![Near::default(); placed.len()];
-    let (d0, mut dir, mut shortfall) = contacts(grid, &placed, &mut bounds, &mut nears, &offset, c);
+    let mut scratch = Vec::new();
+    let (d0, mut dir, mut shortfall) = contacts(
+        grid,
+        &placed,
+        &mut bounds,
+        &mut nears,
+        &mut scratch,
+        &offset,
+        c,
+    );
     let mut d_now = d0;
     let mut iterations = 0;
     while iterations < config.iterations && shortfall > 0.0 {
@@ -497,7 +621,15 @@ pub fn push_out_in(
         }
         offset += dir * shortfall.min(config.max_step_m);
         iterations += 1;
-        (d_now, dir, shortfall) = contacts(grid, &placed, &mut bounds, &mut nears, &offset, c);
+        (d_now, dir, shortfall) = contacts(
+            grid,
+            &placed,
+            &mut bounds,
+            &mut nears,
+            &mut scratch,
+            &offset,
+            c,
+        );
     }
     PushOut {
         before: *placed_from_observed,
@@ -539,6 +671,57 @@ mod tests {
         assert!(r.moved_m.z.abs() > 5.0 * r.moved_m.xy().norm(), "{r:?}");
         assert!(r.iterations >= 1);
         assert!((r.after.translation.vector - (t.translation.vector + r.moved_m)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_distances_are_nalgebras_norms_bit_for_bit_in_both_copies() {
+        // 4k + 3 points (the vector body and the tail), spread over a metre and very close.
+        let qs: Vec<Point3<f64>> = (0..23)
+            .map(|i| {
+                let t = f64::from(i) * 0.731;
+                let scale = if i % 3 == 0 { 1e-4 } else { 0.5 };
+                Point3::new(
+                    scale * t.sin(),
+                    scale * (1.7 * t).cos(),
+                    scale * (0.3 * t).sin(),
+                )
+            })
+            .collect();
+        let p = Point3::new(0.0123, -0.0456, 0.0789);
+        let axis = |k: usize| -> Vec<f64> { qs.iter().map(|q| q[k]).collect() };
+        let (xs, ys, zs) = (axis(0), axis(1), axis(2));
+        let run = || {
+            let mut ds = vec![0.0; qs.len()];
+            let nearest = distances([p.x, p.y, p.z], &xs, &ys, &zs, &mut ds);
+            (ds, nearest)
+        };
+        let (ds, nearest) = run();
+        let norms: Vec<f64> = qs.iter().map(|q| (p - q).norm()).collect();
+        assert_eq!(ds, norms);
+        assert_eq!(nearest, norms.iter().copied().fold(f64::INFINITY, f64::min));
+        assert_eq!(distances([0.0; 3], &[], &[], &[], &mut []), f64::INFINITY);
+        match crate::model::lanes::both_copies(run) {
+            Some((wide, base)) => assert_eq!(wide, base),
+            None => eprintln!("no AVX2 on this CPU: one copy only, nothing to compare"),
+        }
+    }
+
+    #[test]
+    fn the_push_is_the_same_in_both_copies() {
+        let anchor = post_column();
+        let action = plane(0.0, 0.004, 12);
+        let cfg = PushOutConfig::wide();
+        let grid = AnchorGrid::new(&anchor, cfg.clearance_m);
+        let pose = Isometry3::new(
+            Vector3::new(0.003, -0.002, 0.1),
+            Vector3::new(0.2, 0.1, 0.7),
+        );
+        let run = || push_out_in(&grid, &action, &pose, &cfg);
+        assert!(run().iterations > 0, "the pose must need a push");
+        match crate::model::lanes::both_copies(run) {
+            Some((wide, base)) => assert_eq!(wide, base),
+            None => eprintln!("no AVX2 on this CPU: one copy only, nothing to compare"),
+        }
     }
 
     #[test]
