@@ -470,7 +470,9 @@ impl Predictor {
     /// K cross-poses for one observation: p(z|X) once, K draws (hard Gumbel samples; for p_B
     /// shared out over the anchor's parts where `anchor_draws` says so), the decoder batched
     /// over K. Deterministic for `seed`. Everything returned is in the observation's world
-    /// frame.
+    /// frame. Runs on the calling thread: a caller outside rayon's pool that predicts once at
+    /// a time can hand the whole call to it with [`crate::model::on_pool::on_pool`] (as `viz`
+    /// does); `eval`'s own threads each predict where they are.
     pub fn predict(
         &self,
         observation: &Observation,

@@ -21,6 +21,7 @@ pub mod layers;
 pub mod losses;
 pub mod matmul;
 pub mod network;
+pub mod on_pool;
 pub mod prior;
 pub mod procrustes;
 pub mod sharded;

@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use std::time::Instant;
 use taxposed::episode::{read_episode, read_ply_pair, Episode, ReadOptions};
 use taxposed::infer::Predictor;
+use taxposed::model::on_pool::on_pool;
 use taxposed::refine::Refiner;
 use taxposed::sim::SimError;
 use taxposed::viz::judge::{episode_oracle, judge_samples};
@@ -61,10 +62,12 @@ impl RealStages {
 
     /// The model's prediction (and the latent sweep's decodes) for one episode, unjudged.
     fn run_model(&self, episode: &Episode) -> Result<Predicted> {
-        let mut prediction = self
-            .predictor
-            .predict(&episode.observation, self.samples, self.seed)
-            .context("model")?;
+        // One hand-off to rayon's pool for the whole prediction, not one per parallel op.
+        let mut prediction = on_pool(|| {
+            self.predictor
+                .predict(&episode.observation, self.samples, self.seed)
+        })
+        .context("model")?;
         // The TAX-Pose baseline has no q(z|Y): its recording simply has no posterior view data.
         let has_latent = self.predictor.config().variant.has_latent();
         if let Some(demo) = episode.demo.as_ref().filter(|_| has_latent) {
