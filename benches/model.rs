@@ -260,11 +260,14 @@ fn main() {
         .collect();
     if args.first().map(String::as_str) == Some("case") {
         let arg = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(1);
-        case(
-            &args[1],
-            args.get(2).map(String::as_str).unwrap_or("cpu-small"),
-            arg,
-        );
+        // On rayon's pool, as `taxposed train` and `viz` run their model (`model::on_pool`).
+        taxposed::model::on_pool::on_pool(|| {
+            case(
+                &args[1],
+                args.get(2).map(String::as_str).unwrap_or("cpu-small"),
+                arg,
+            )
+        });
         return;
     }
     if args.first().map(String::as_str) == Some("vs-torch") {

@@ -51,7 +51,7 @@ fn run() -> anyhow::Result<ExitCode> {
         Command::Train(args) => {
             // Freed tensor buffers stay in the heap for the next step (speed only).
             taxposed::malloc_tuning::keep_freed_memory();
-            train::run_train(args)
+            taxposed::model::on_pool::on_pool(|| train::run_train(args))
         }
         Command::Eval(args) => {
             taxposed::malloc_tuning::keep_freed_memory();
