@@ -604,15 +604,18 @@ pub fn push_out_in(
     ];
     let mut nears = vec![Near::default(); placed.len()];
     let mut scratch = Vec::new();
-    let (d0, mut dir, mut shortfall) = contacts(
-        grid,
-        &placed,
-        &mut bounds,
-        &mut nears,
-        &mut scratch,
-        &offset,
-        c,
-    );
+    let mut pass = |offset: &Vector3<f64>| {
+        contacts(
+            grid,
+            &placed,
+            &mut bounds,
+            &mut nears,
+            &mut scratch,
+            offset,
+            c,
+        )
+    };
+    let (d0, mut dir, mut shortfall) = pass(&offset);
     let mut d_now = d0;
     let mut iterations = 0;
     while iterations < config.iterations && shortfall > 0.0 {
@@ -621,15 +624,7 @@ pub fn push_out_in(
         }
         offset += dir * shortfall.min(config.max_step_m);
         iterations += 1;
-        (d_now, dir, shortfall) = contacts(
-            grid,
-            &placed,
-            &mut bounds,
-            &mut nears,
-            &mut scratch,
-            &offset,
-            c,
-        );
+        (d_now, dir, shortfall) = pass(&offset);
     }
     PushOut {
         before: *placed_from_observed,
