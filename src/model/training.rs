@@ -8,13 +8,15 @@
 use super::config::{ModelConfig, Variant};
 use super::error::ModelError;
 use super::gumbel::{gumbel_hard, gumbel_noise};
-use super::layers::float_tensor;
+use super::layers::{float_tensor, to_host};
 use super::losses::{jsd_loss, kl_to_uniform, pose_losses};
 use super::network::TaxPoseD;
 use super::procrustes::RigidBatch;
 use super::sharded::{sharded_loss_and_grads, Shard};
 use crate::episode::{Cloud, Observation};
 use crate::geometry::farthest_point::farthest_point_indices;
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Autodiff, Flex};
 use burn::module::{ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
@@ -536,14 +538,33 @@ impl ModuleVisitor for WeightRange {
             return;
         }
         let t = param.val();
-        let sum = t.clone().sum().into_scalar::<f32>();
-        let max_abs = t.abs().max().into_scalar::<f32>();
-        if !sum.is_finite() {
-            self.bad = Some((index, sum));
-        } else if max_abs.is_nan() || max_abs > MAX_ABS_WEIGHT {
-            self.bad = Some((index, max_abs));
-        }
+        // On Flex the values are read where they lie: burn's `abs` would allocate (and the
+        // kernel zero) a copy of every parameter, which was most of `viz`'s model load.
+        // `None`: not contiguous f32 on Flex; the values are then copied to the host.
+        let in_place = |flex: &FlexTensor| flex.as_slice::<f32>().map(first_implausible);
+        let checked = if let Ok(p) = t.clone().try_into_primitive::<Flex>() {
+            in_place(&p)
+        } else if let Ok(p) = t.clone().try_into_primitive::<Autodiff<Flex>>() {
+            in_place(p.primitive())
+        } else {
+            None
+        };
+        let bad = checked.unwrap_or_else(|| first_implausible(&to_host(t)));
+        self.bad = bad.map(|v| (index, v));
     }
+}
+
+/// The first value of `values` that is NaN or infinite, else the largest |v| where it is past
+/// [`MAX_ABS_WEIGHT`], else `None`.
+fn first_implausible(values: &[f32]) -> Option<f32> {
+    let mut max_abs = 0.0f32;
+    for &v in values {
+        if !v.is_finite() {
+            return Some(v);
+        }
+        max_abs = max_abs.max(v.abs());
+    }
+    (max_abs > MAX_ABS_WEIGHT).then_some(max_abs)
 }
 
 /// burn lists every mismatching tensor; keep the first and count the rest (one line).
