@@ -270,7 +270,7 @@ impl AnchorGrid {
     #[cfg(test)]
     fn within(&self, p: &Point3<f64>, mut f: impl FnMut(f64, &Point3<f64>)) -> f64 {
         let mut nearest = block_cover(self.cell_m, p);
-        self.for_each_in_block(p, 1, |_, q| {
+        self.for_each_in_block(p, 1, |q| {
             let d = (p - q).norm();
             nearest = nearest.min(d);
             if d < self.cell_m {
@@ -281,8 +281,9 @@ impl AnchorGrid {
     }
 
     /// Appends to `out` every anchor point closer than `radius_m` to `p`, in ascending index
-    /// (into `xs`, `ys`, `zs`): the order a 27-cell scan of the points within the clearance visits them
-    /// in (cells lexicographically, then input order). `scratch` holds a run's distances.
+    /// (into `xs`, `ys`, `zs`): the order a 27-cell scan of the points within the clearance
+    /// visits them in (cells lexicographically, then input order). `scratch` holds a run's
+    /// distances.
     fn gather(&self, p: &Point3<f64>, radius_m: f64, out: &mut Near, scratch: &mut Vec<f64>) {
         let reach = (radius_m / self.cell_m).ceil().max(1.0) as i64;
         self.for_each_run_in_block(p, reach, |start, end| {
@@ -300,11 +301,12 @@ impl AnchorGrid {
         });
     }
 
-    /// Calls `f(start, end)` for the points `start..end` (indices into `xs`, `ys`, `zs`) of the cells
-    /// within `reach` cells of p's cell per axis, in the order [`AnchorGrid::for_each_in_block`]
-    /// visits them: one call per column of cells along z in a dense map (the cells of a column
-    /// are adjacent in the map, and their points adjacent in `xs`, `ys`, `zs`, since both follow the
-    /// cells' lexicographic order), one per occupied cell in a hashed one.
+    /// Calls `f(start, end)` for the points `start..end` (indices into `xs`, `ys`, `zs`) of the
+    /// cells within `reach` cells of p's cell per axis, in the order a per-cell scan visits them
+    /// (cells lexicographically, then input order): one call per column of cells along z in a
+    /// dense map (the cells of a column are adjacent in the map, and their points adjacent in
+    /// `xs`, `ys`, `zs`, since both follow the cells' lexicographic order), one per occupied cell
+    /// in a hashed one.
     fn for_each_run_in_block(&self, p: &Point3<f64>, reach: i64, mut f: impl FnMut(u32, u32)) {
         let (x, y, z) = Self::key(self.cell_m, p);
         for dx in -reach..=reach {
@@ -349,11 +351,11 @@ impl AnchorGrid {
         }
     }
 
-    /// Calls `f(i, q)` for every anchor point q (index i into `xs`, `ys`, `zs`) in the cells within
-    /// `reach` cells of p's cell per axis: cells lexicographically, then input order, which is
-    /// ascending i. The plain per-cell scan: the tests' reference for the runs above.
+    /// Calls `f(q)` for every anchor point q in the cells within `reach` cells of p's cell per
+    /// axis: cells lexicographically, then input order. The plain per-cell scan: the tests'
+    /// reference for the runs above.
     #[cfg(test)]
-    fn for_each_in_block(&self, p: &Point3<f64>, reach: i64, mut f: impl FnMut(u32, &Point3<f64>)) {
+    fn for_each_in_block(&self, p: &Point3<f64>, reach: i64, mut f: impl FnMut(&Point3<f64>)) {
         let (x, y, z) = Self::key(self.cell_m, p);
         for dx in -reach..=reach {
             for dy in -reach..=reach {
@@ -366,9 +368,8 @@ impl AnchorGrid {
                     let Some((start, end)) = self.cells.get(k) else {
                         continue;
                     };
-                    for i in start..end {
-                        let j = i as usize;
-                        f(i, &Point3::new(self.xs[j], self.ys[j], self.zs[j]));
+                    for i in start as usize..end as usize {
+                        f(&Point3::new(self.xs[i], self.ys[i], self.zs[i]));
                     }
                 }
             }
