@@ -7,6 +7,10 @@
 //! `cargo bench --bench model -- paper` adds the paper-size cases;
 //! `cargo bench --bench model -- case <name> <config> <arg>` runs one case; `train-shards`
 //! is `train` with the batch split into one shard per thread of the pool (data-parallel).
+//! Both print the step's forward multiply-adds (q(z|Y) + p(z|X) + decoder, counted from the
+//! configuration and the batch's sizes: [`stage2_forward_macs`]) and its GFLOP/s (3 forwards a
+//! step); compare them with `case gemm-peak cpu-small 1024` run beside. `infer` has no rate: its
+//! time holds host-side work besides the network (the collision-aware push, the sampling).
 //! `cargo bench --bench model -- vs-torch [cpu-equi|cpu-small]` runs the decoder cases
 //! (decoder-train B = 8, decoder-infer B = 16) beside their PyTorch twins
 //! (`benches/torch_equi.py` for the Vector Neurons decoder, `../shared/bench/torch_reference.py`
@@ -27,7 +31,7 @@ use taxposed::episode::{Cloud, Observation};
 use taxposed::infer::Predictor;
 use taxposed::model::decoder::{Decoder, ObjectInput};
 use taxposed::model::training::{LossWeights, OptimSettings, Stage, Trainer, TrainingExample};
-use taxposed::model::ModelConfig;
+use taxposed::model::{ModelConfig, Variant};
 
 fn config(name: &str) -> ModelConfig {
     // A JSON file in TAXPOSED_BENCH_CONFIG overrides the preset (for choosing sizes).
@@ -170,13 +174,26 @@ fn case(name: &str, cfg_name: &str, arg: usize) {
             let (med, min) = time_runs(warm, runs, || {
                 trainer.step_shards(&batches, &weights);
             });
+            // Multiply-adds from the batches' own sizes (the anchor's count follows its
+            // spacing); a training step counts as 3 forwards, as in `vs-torch`.
+            let with_prior = cfg.variant == Variant::LearnedPrior && weights.jsd > 0.0;
+            let macs: f64 = batches
+                .iter()
+                .map(|sb| {
+                    let [b, n_a, _] = sb.action.dims();
+                    let n_b = sb.anchor.dims()[1];
+                    stage2_forward_macs(&cfg, b, n_a, n_b, with_prior)
+                })
+                .sum();
             (
                 med,
                 min,
                 format!(
-                    "stage=prior (encoder+prior+decoder) shards={} threads={}",
+                    "stage=prior (encoder+prior+decoder) shards={} threads={} gmac_forward={:.3} gflops={:.1}",
                     batches.len(),
-                    rayon::current_num_threads()
+                    rayon::current_num_threads(),
+                    macs / 1e9,
+                    2.0 * 3.0 * macs / (med * 1e6)
                 ),
             )
         }
@@ -336,15 +353,17 @@ fn mlp_macs(c_in: usize, hidden: &[usize], c_out: usize) -> usize {
     dims.windows(2).map(|w| w[0] * w[1]).sum()
 }
 
-/// One object's embedding of `n` points, one batch item.
-fn embedding_macs(c: &ModelConfig, n: usize) -> usize {
+/// One object's embedding of `n` points, one batch item: a DGCNN on `dgcnn_in` input channels
+/// per point, or (with Vector Neurons) a VN embedding whose read-out takes `vn_extra` invariant
+/// scalars per point besides its own.
+fn embedding_macs(c: &ModelConfig, n: usize, dgcnn_in: usize, vn_extra: usize) -> usize {
     let k = c.k.min(n);
     let ch = &c.edge_channels;
     let w = c.width;
     if c.vector_neurons.is_none() {
         // DGCNN on [centred, distance]: edge feature [x_j, x_i], 1×1 convolutions on every edge,
         // the concatenated maxima projected to W.
-        let d = c.decoder_in_dims();
+        let d = dgcnn_in;
         let mut m = n * n * d;
         let mut c_prev = 2 * d;
         for &co in ch {
@@ -369,8 +388,18 @@ fn embedding_macs(c: &ModelConfig, n: usize) -> usize {
     m += n * 3 * (2 * total) * (2 * 2 * last); // the global-mean mix (VN leaky 2·ΣC → 2·C_last)
     m += 3 * (2 * last) * (2 * last) + 3 * last * 3; // the frame (on the pooled features)
     m += n * (2 * last) * 3 * 3; // the read-out V^T F
-    let extra = usize::from(c.variant.has_latent());
-    m + n * mlp_macs(3 * 2 * last + extra, &[2 * w], w)
+    m + n * mlp_macs(3 * 2 * last + vn_extra, &[2 * w], w)
+}
+
+/// The decoder's embedding of one object of `n` points (its inputs carry the distance feature
+/// where the variant has a latent).
+fn decoder_embedding_macs(c: &ModelConfig, n: usize) -> usize {
+    embedding_macs(
+        c,
+        n,
+        c.decoder_in_dims(),
+        usize::from(c.variant.has_latent()),
+    )
 }
 
 /// Attention with `lq` queries over `lk` keys, width `w`: the four projections, QKᵀ and AV.
@@ -395,10 +424,77 @@ fn decoder_forward_macs(c: &ModelConfig, b: usize, n_a: usize, n_b: usize) -> De
     let residual = |n: usize| usize::from(c.vector_neurons.is_some()) * n * 3 * 3;
     let per_item = |x: usize| (b * x) as f64;
     DecoderMacs {
-        embeddings: per_item(embedding_macs(c, n_a) + embedding_macs(c, n_b)),
+        embeddings: per_item(decoder_embedding_macs(c, n_a) + decoder_embedding_macs(c, n_b)),
         transformers: per_item(transformer_macs(c, n_a, n_b) + transformer_macs(c, n_b, n_a)),
         heads: per_item(head(n_a) + head(n_b) + 2 * n_a * n_b * 3 + residual(n_a) + residual(n_b)),
     }
+}
+
+/// p(z|X)'s forward multiply-adds at batch `b` (`model::prior`): an embedding per object on its
+/// xyz alone, a cross transformer per direction, the per-point logit head.
+fn prior_forward_macs(c: &ModelConfig, b: usize, n_a: usize, n_b: usize) -> f64 {
+    let one = |n: usize, m: usize| {
+        embedding_macs(c, n, 3, 0)
+            + transformer_macs(c, n, m)
+            + n * mlp_macs(c.width, &c.prior_hidden, 1)
+    };
+    (b * (one(n_a, n_b) + one(n_b, n_a))) as f64
+}
+
+/// A [`taxposed::model::layers::ConvStack`] `c_in → channels…` on one row.
+fn stack_macs(c_in: usize, channels: &[usize]) -> usize {
+    mlp_macs(
+        c_in,
+        &channels[..channels.len() - 1],
+        channels[channels.len() - 1],
+    )
+}
+
+/// q(z|Y)'s forward multiply-adds at batch `b` over the joint demo cloud of `n` points
+/// (`model::encoder`, PointNet++ SSG with its channels scaled by `encoder_width / 64`): the
+/// shared MLPs of the two set abstractions (on every grouped point), the global MLP, the three
+/// feature propagations (with their interpolation weights' distances and sums) and the head.
+/// Farthest-point sampling and the ball queries run on the host and are not counted.
+fn encoder_forward_macs(c: &ModelConfig, b: usize, n: usize) -> f64 {
+    let s = |v: usize| (v * c.encoder_width / 64).max(4);
+    let (sa1, sa2) = ([s(64), s(64), s(128)], [s(128), s(128), s(256)]);
+    let gl = [s(256), s(512), s(1024)];
+    let (f3, f2, f1) = ([s(256), s(256)], [s(256), s(128)], [s(128), s(128), s(128)]);
+    let m1 = ((n as f64 * c.sa1_ratio).round() as usize).clamp(1, n);
+    let m2 = ((m1 as f64 * c.sa2_ratio).round() as usize).clamp(1, m1);
+    let (s1, s2) = (c.ball_neighbours.min(n), c.ball_neighbours.min(m1));
+    let interp = |dense: usize, coarse: usize, ch: usize| {
+        let k = 3.min(coarse);
+        dense * coarse * 3 + dense * k * ch
+    };
+    let m = m1 * s1 * stack_macs(3, &sa1)
+        + m2 * s2 * stack_macs(sa1[2] + 3, &sa2)
+        + m2 * stack_macs(sa2[2] + 3, &gl)
+        + m2 * stack_macs(gl[2] + sa2[2], &f3)
+        + interp(m1, m2, f3[1])
+        + m1 * stack_macs(f3[1] + sa1[2], &f2)
+        + interp(n, m1, f2[1])
+        + n * stack_macs(f2[1], &f1)
+        + n * mlp_macs(f1[2], &[s(128), s(128)], 1);
+    (b * m) as f64
+}
+
+/// The stage-2 training step's forward multiply-adds (`model::training::compute_loss`): q(z|Y)
+/// on the demo, p(z|X) on the observation, the decoder; `n_a`, `n_b` the batch's action and
+/// anchor points (the demo has as many); `with_prior` where the step runs p(z|X) (a learned
+/// prior and a JSD weight above zero).
+fn stage2_forward_macs(c: &ModelConfig, b: usize, n_a: usize, n_b: usize, with_prior: bool) -> f64 {
+    let prior = if with_prior {
+        prior_forward_macs(c, b, n_a, n_b)
+    } else {
+        0.0
+    };
+    let encoder = if c.variant.has_latent() {
+        encoder_forward_macs(c, b, n_a + n_b)
+    } else {
+        0.0
+    };
+    decoder_forward_macs(c, b, n_a, n_b).total() + prior + encoder
 }
 
 /// `key=value` of a RESULT line, as a number.
