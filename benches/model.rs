@@ -30,6 +30,7 @@ use std::time::Instant;
 use taxposed::episode::{Cloud, Observation};
 use taxposed::infer::Predictor;
 use taxposed::model::decoder::{Decoder, ObjectInput};
+use taxposed::model::encoder::EncoderChannels;
 use taxposed::model::training::{LossWeights, OptimSettings, Stage, Trainer, TrainingExample};
 use taxposed::model::{ModelConfig, Variant};
 
@@ -451,15 +452,20 @@ fn stack_macs(c_in: usize, channels: &[usize]) -> usize {
 }
 
 /// q(z|Y)'s forward multiply-adds at batch `b` over the joint demo cloud of `n` points
-/// (`model::encoder`, PointNet++ SSG with its channels scaled by `encoder_width / 64`): the
+/// (`model::encoder`, PointNet++ SSG with the channels of [`EncoderChannels`]): the
 /// shared MLPs of the two set abstractions (on every grouped point), the global MLP, the three
 /// feature propagations (with their interpolation weights' distances and sums) and the head.
 /// Farthest-point sampling and the ball queries run on the host and are not counted.
 fn encoder_forward_macs(c: &ModelConfig, b: usize, n: usize) -> f64 {
-    let s = |v: usize| (v * c.encoder_width / 64).max(4);
-    let (sa1, sa2) = ([s(64), s(64), s(128)], [s(128), s(128), s(256)]);
-    let gl = [s(256), s(512), s(1024)];
-    let (f3, f2, f1) = ([s(256), s(256)], [s(256), s(128)], [s(128), s(128), s(128)]);
+    let EncoderChannels {
+        sa1,
+        sa2,
+        global: gl,
+        fp_global: f3,
+        fp2: f2,
+        fp1: f1,
+        head_hidden,
+    } = EncoderChannels::new(c);
     let m1 = ((n as f64 * c.sa1_ratio).round() as usize).clamp(1, n);
     let m2 = ((m1 as f64 * c.sa2_ratio).round() as usize).clamp(1, m1);
     let (s1, s2) = (c.ball_neighbours.min(n), c.ball_neighbours.min(m1));
@@ -475,7 +481,7 @@ fn encoder_forward_macs(c: &ModelConfig, b: usize, n: usize) -> f64 {
         + m1 * stack_macs(f3[1] + sa1[2], &f2)
         + interp(n, m1, f2[1])
         + n * stack_macs(f2[1], &f1)
-        + n * mlp_macs(f1[2], &[s(128), s(128)], 1);
+        + n * mlp_macs(f1[2], &head_hidden, 1);
     (b * m) as f64
 }
 

@@ -13,6 +13,42 @@ fn scaled(c: usize, base: usize) -> usize {
     (c * base / 64).max(4)
 }
 
+/// The encoder's channel lists: PointNet++ SSG's reference ones scaled by
+/// `encoder_width / 64` (each at least 4). Each list is a shared MLP's output widths, in order.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EncoderChannels {
+    /// Set abstraction 1's MLP, on the grouped points' relative xyz.
+    pub sa1: [usize; 3],
+    /// Set abstraction 2's MLP, on `[rel_xyz, sa1]`.
+    pub sa2: [usize; 3],
+    /// The global MLP, on `[xyz, sa2]` of set abstraction 2's centroids.
+    pub global: [usize; 3],
+    /// Feature propagation of the global feature to set abstraction 2's centroids.
+    pub fp_global: [usize; 2],
+    /// Feature propagation to set abstraction 1's centroids.
+    pub fp2: [usize; 2],
+    /// Feature propagation to every point.
+    pub fp1: [usize; 3],
+    /// The per-point logit head's hidden widths (its output is 1).
+    pub head_hidden: [usize; 2],
+}
+
+impl EncoderChannels {
+    /// The lists for `config.encoder_width`.
+    pub fn new(config: &ModelConfig) -> Self {
+        let c = |v: usize| scaled(v, config.encoder_width);
+        Self {
+            sa1: [c(64), c(64), c(128)],
+            sa2: [c(128), c(128), c(256)],
+            global: [c(256), c(512), c(1024)],
+            fp_global: [c(256), c(256)],
+            fp2: [c(256), c(128)],
+            fp1: [c(128), c(128), c(128)],
+            head_hidden: [c(128), c(128)],
+        }
+    }
+}
+
 /// One set-abstraction level: FPS centroids, ball grouping, a shared MLP, max over the ball.
 #[derive(Module, Debug)]
 pub struct SetAbstraction {
@@ -202,16 +238,17 @@ pub struct Encoder {
 }
 
 impl Encoder {
-    /// The encoder with the reference channel lists scaled by `encoder_width / 64`.
+    /// The encoder with the channel lists of [`EncoderChannels`].
     pub fn new(config: &ModelConfig, device: &Device) -> Self {
-        let e = config.encoder_width;
-        let c = |v: usize| scaled(v, e);
-        let sa1 = [c(64), c(64), c(128)];
-        let sa2 = [c(128), c(128), c(256)];
-        let gl = [c(256), c(512), c(1024)];
-        let f3 = [c(256), c(256)];
-        let f2 = [c(256), c(128)];
-        let f1 = [c(128), c(128), c(128)];
+        let EncoderChannels {
+            sa1,
+            sa2,
+            global: gl,
+            fp_global: f3,
+            fp2: f2,
+            fp1: f1,
+            head_hidden,
+        } = EncoderChannels::new(config);
         Self {
             sa1: SetAbstraction::new(
                 0,
@@ -242,7 +279,7 @@ impl Encoder {
                 mlp: ConvStack::new(f2[1], &f1, device),
                 k: 3,
             },
-            head: Mlp::new(f1[2], &[c(128), c(128)], 1, device),
+            head: Mlp::new(f1[2], &head_hidden, 1, device),
         }
     }
 
