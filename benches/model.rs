@@ -457,15 +457,7 @@ fn stack_macs(c_in: usize, channels: &[usize]) -> usize {
 /// feature propagations (with their interpolation weights' distances and sums) and the head.
 /// Farthest-point sampling and the ball queries run on the host and are not counted.
 fn encoder_forward_macs(c: &ModelConfig, b: usize, n: usize) -> f64 {
-    let EncoderChannels {
-        sa1,
-        sa2,
-        global: gl,
-        fp_global: f3,
-        fp2: f2,
-        fp1: f1,
-        head_hidden,
-    } = EncoderChannels::new(c);
+    let e = EncoderChannels::new(c);
     let m1 = ((n as f64 * c.sa1_ratio).round() as usize).clamp(1, n);
     let m2 = ((m1 as f64 * c.sa2_ratio).round() as usize).clamp(1, m1);
     let (s1, s2) = (c.ball_neighbours.min(n), c.ball_neighbours.min(m1));
@@ -473,15 +465,15 @@ fn encoder_forward_macs(c: &ModelConfig, b: usize, n: usize) -> f64 {
         let k = 3.min(coarse);
         dense * coarse * 3 + dense * k * ch
     };
-    let m = m1 * s1 * stack_macs(3, &sa1)
-        + m2 * s2 * stack_macs(sa1[2] + 3, &sa2)
-        + m2 * stack_macs(sa2[2] + 3, &gl)
-        + m2 * stack_macs(gl[2] + sa2[2], &f3)
-        + interp(m1, m2, f3[1])
-        + m1 * stack_macs(f3[1] + sa1[2], &f2)
-        + interp(n, m1, f2[1])
-        + n * stack_macs(f2[1], &f1)
-        + n * mlp_macs(f1[2], &head_hidden, 1);
+    let m = m1 * s1 * stack_macs(3, &e.sa1)
+        + m2 * s2 * stack_macs(e.sa1[2] + 3, &e.sa2)
+        + m2 * stack_macs(e.sa2[2] + 3, &e.global)
+        + m2 * stack_macs(e.global[2] + e.sa2[2], &e.fp_global)
+        + interp(m1, m2, e.fp_global[1])
+        + m1 * stack_macs(e.fp_global[1] + e.sa1[2], &e.fp2)
+        + interp(n, m1, e.fp2[1])
+        + n * stack_macs(e.fp2[1], &e.fp1)
+        + n * mlp_macs(e.fp1[2], &e.head_hidden, 1);
     (b * m) as f64
 }
 
